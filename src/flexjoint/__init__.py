@@ -1,0 +1,27 @@
+"""flexjoint: modelling, simulation and control of flexible-joint robot manipulators.
+
+The public surface:
+
+- :func:`load_scenario`, :func:`simulate` and :class:`SimulationResult`;
+- :mod:`flexjoint.dynamics` (M, C, g, RNEA, forward dynamics) and :mod:`flexjoint.presets`;
+- :mod:`flexjoint.control` (feedback linearisation, the adaptive fuzzy compensator, the
+  decentralized adaptive fuzzy controller, and their composition with ``+``);
+- :mod:`flexjoint.plant`, :mod:`flexjoint.fuzzy`, :mod:`flexjoint.metrics`, :mod:`flexjoint.plots`.
+"""
+
+from . import control, dynamics, fuzzy, metrics, plant, presets
+from .api import simulate
+from .errors import FlexjointError, InputError
+from .model import Drive, FlexibleArm, Link, RigidArm
+from .reference import Cubic
+from .results import SimulationResult
+from .scenario import Scenario, list_scenarios, load_scenario
+from .simulate import RK4, Adaptive, simulate_closed_loop
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "control", "dynamics", "fuzzy", "metrics", "plant", "presets", "simulate", "simulate_closed_loop",
+    "load_scenario", "list_scenarios", "Scenario", "SimulationResult", "RK4", "Adaptive", "Link",
+    "RigidArm", "Drive", "FlexibleArm", "Cubic", "FlexjointError", "InputError",
+]

@@ -1,0 +1,44 @@
+"""The one-call Python surface: ``simulate(scenario)``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .plant import rest_state
+from .results import SimulationResult
+from .scenario import Scenario, build, load_scenario
+from .simulate import RK4, Adaptive, simulate_closed_loop
+
+
+def solver_for(scenario: Scenario) -> RK4 | Adaptive:
+    """The integrator a scenario asks for, with its explicit step or tolerances."""
+    s = scenario.simulation
+    if s.solver == "rk4":
+        return RK4(s.dt)
+    return Adaptive(s.solver, s.rtol, s.atol, s.max_step)
+
+
+def simulate(scenario: Scenario | str) -> SimulationResult:
+    """Run a scenario (an object from :func:`load_scenario`, or a name or path).
+
+    Returns
+    -------
+    SimulationResult
+        With ``.t``, ``.q``, ``.q_ref``, ``.tau``, ``.metrics`` and ``.meta`` (which records the
+        solver, dt, steps, status, wall time and the scenario's name).
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    arm, controller, reference = build(scenario)
+    init = scenario.initial
+    q0 = reference(0.0).q if init.q is None else np.asarray(init.q, dtype=float)
+    x0 = rest_state(arm, q0, preload=init.preload)
+    sim = scenario.simulation
+    output_dt = sim.output_dt if sim.solver == "rk4" or sim.output_dt else None
+    result = simulate_closed_loop(arm, controller, reference, sim.t_final, solver_for(scenario), x0=x0,
+                                  control_rate=sim.control_rate, output_dt=output_dt, max_state=sim.max_state,
+                                  engine=sim.engine)
+    result.meta["scenario"] = scenario.name
+    result.meta["r"] = arm.drive.r.tolist()
+    result.meta["controller"] = getattr(controller, "name", type(controller).__name__)
+    return result

@@ -1,0 +1,101 @@
+"""The ``flexjoint`` command. Each subcommand is a thin wrapper over one library call."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .errors import EXIT_DIVERGED, FlexjointError
+
+
+def _fail(exc: FlexjointError) -> None:
+    click.echo(f"flexjoint: error: {exc}", err=True)
+    sys.exit(exc.exit_code)
+
+
+class _Group(click.Group):
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except FlexjointError as exc:
+            _fail(exc)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="flexjoint")
+def main() -> None:
+    """Model, simulate and control flexible-joint robot manipulators."""
+
+
+@main.command("list")
+def list_cmd() -> None:
+    """List the built-in scenarios."""
+    from .scenario import list_scenarios
+
+    for name, description in list_scenarios().items():
+        click.echo(f"{name:20s} {description}")
+
+
+def _overrides(items: tuple[str, ...]) -> dict:
+    from .scenario import parse_assignment
+
+    return dict(parse_assignment(item) for item in items)
+
+
+@main.command()
+@click.argument("scenario")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder [default: results/SCENARIO].")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a scenario value, e.g. --set drive.K=1e5 (repeatable).")
+@click.option("--no-figures", is_flag=True, help="Skip the PNG figures.")
+def run(scenario: str, out: Path | None, sets: tuple[str, ...], no_figures: bool) -> None:
+    """Simulate SCENARIO (a built-in name or a .toml path) and write its results."""
+    from .api import simulate
+    from .io import write_run
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario, _overrides(sets))
+    out = out or Path("results") / sc.name
+    result = simulate(sc)
+    m = write_run(result, sc, out, figures=not no_figures)
+    fmt = lambda xs: "[" + ", ".join(f"{x:.3g}" for x in xs) + "]"  # noqa: E731
+    click.echo(f"{sc.name}: {m['status']}  MISE={m['mise']:.4g} rad^2  max|e|={fmt(m['max_abs_error'])} rad  "
+               f"max|tau_m|={fmt(m['max_abs_torque'])} N m  ({result.meta['steps']} steps, "
+               f"{result.meta['wall_time']:.1f} s wall) -> {out}")
+    if result.diverged:
+        sys.exit(EXIT_DIVERGED)
+
+
+@main.command()
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("results/reproduce"),
+              show_default=True, help="Output folder.")
+@click.option("--jobs", type=click.IntRange(1, 64), default=2, show_default=True,
+              help="Scenarios run in parallel processes.")
+def reproduce(out: Path, jobs: int) -> None:
+    """Run the four paper scenarios and write REPORT.md with figures."""
+    from .report import reproduce as run_reproduction
+
+    report = run_reproduction(out, jobs=jobs, echo=click.echo)
+    click.echo(f"report: {report}")
+
+
+@main.command("dt-study")
+@click.argument("scenario")
+@click.option("--dt", "dts", multiple=True, type=float, help="Steps to try (repeatable) [default: dt, dt/2, dt/4].")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scenario value.")
+def dt_study_cmd(scenario: str, dts: tuple[float, ...], sets: tuple[str, ...]) -> None:
+    """Step-size convergence study: MISE at several dt and the change at each halving."""
+    from .convergence import dt_study, format_study
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario, _overrides(sets))
+    steps = list(dts) or [sc.simulation.dt * f for f in (1.0, 0.5, 0.25)]
+    for row in format_study(dt_study(sc, steps)).split("; "):
+        click.echo(row)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,93 @@
+"""The adaptive fuzzy flexibility compensator, eq. (18), (24)-(25) with adaptive law (35)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..fuzzy import FuzzyBasis
+from .base import Composable, Measurement, RefSample
+from .lyapunov import lyapunov_p
+
+
+def _per_joint(value, n: int, label: str) -> np.ndarray:
+    v = np.array(value, dtype=float).reshape(-1)
+    if v.size == 1:
+        v = np.full(n, v[0])
+    if v.shape != (n,) or np.any(~np.isfinite(v)) or np.any(v <= 0):
+        raise InputError(label, f"needs 1 or {n} positive values, got {np.asarray(value).tolist()}")
+    return v
+
+
+def _initial_weights(value, n: int, label: str) -> np.ndarray:
+    w = np.broadcast_to(np.asarray(value, dtype=float), (n, 9)) if np.ndim(value) < 2 else np.asarray(value, float)
+    if w.shape != (n, 9) or not np.all(np.isfinite(w)):
+        raise InputError(label, f"must be a number or an {n}x9 table of finite values")
+    return np.array(w)
+
+
+@dataclass(frozen=True)
+class FlexibilityCompensator(Composable):
+    """tau_m2 = f_hat^T psi(delta, delta') per joint, eq. (18), with delta = theta - q / r (13).
+
+    Adaptive law (35), as printed: f_hat' = -gamma (X^T P_2) psi(delta, delta'), X = [delta,
+    delta']^T, P_2 the second column of P from eq. (32).
+
+    Parameters
+    ----------
+    r : array_like, shape (n,)
+        The controller's gear ratios, used to form delta.
+    gamma : array_like
+        Adaptation gains per joint (Simulation 1: 100, 10, 10).
+    k1, k2 : float
+        Gains of the designed deflection dynamics, eq. (27)-(29).
+    q_lyap : array_like, shape (2, 2)
+        Q of eq. (32).
+    fuzzy : FuzzyBasis
+        Membership functions and input scaling.
+    f0 : float or array_like, shape (n, 9)
+        Initial weights.
+    """
+
+    r: np.ndarray
+    gamma: np.ndarray
+    k1: float = 5.0
+    k2: float = 200.0
+    q_lyap: np.ndarray = field(default_factory=lambda: np.eye(2))
+    fuzzy: FuzzyBasis = field(default_factory=FuzzyBasis)
+    f0: np.ndarray | float = 0.0
+    name: str = "compensator"
+    decentralized: bool = True
+
+    def __post_init__(self) -> None:
+        r = np.array(self.r, dtype=float).reshape(-1)
+        object.__setattr__(self, "r", r)
+        object.__setattr__(self, "gamma", _per_joint(self.gamma, r.size, "controller.gamma"))
+        object.__setattr__(self, "f0", _initial_weights(self.f0, r.size, "controller.f0"))
+        object.__setattr__(self, "p", lyapunov_p(self.k1, self.k2, self.q_lyap))
+
+    @property
+    def n(self) -> int:
+        return self.r.size
+
+    @property
+    def state_size(self) -> int:
+        return 9 * self.n
+
+    def init(self) -> np.ndarray:
+        return self.f0.reshape(-1).copy()
+
+    def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
+        delta = y.theta - y.q / self.r
+        ddelta = y.dtheta - y.dq / self.r
+        psi = self.fuzzy(delta, ddelta)
+        f_hat = z.reshape(self.n, 9)
+        u = np.einsum("jl,jl->j", f_hat, psi)
+        xp2 = delta * self.p[0, 1] + ddelta * self.p[1, 1]
+        df = -(self.gamma * xp2)[:, None] * psi
+        return u, df.reshape(-1)
+
+    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        return {"f_hat": z.reshape(z.shape[:-1] + (self.n, 9))}

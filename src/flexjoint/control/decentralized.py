@@ -1,0 +1,79 @@
+"""Decentralized direct adaptive fuzzy control, eq. (46) with adaptive law (55)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..fuzzy import FuzzyBasis
+from .base import Composable, Measurement, RefSample
+from .compensator import _initial_weights, _per_joint
+from .lyapunov import lyapunov_p
+
+
+@dataclass(frozen=True)
+class DecentralizedAdaptiveFuzzy(Composable):
+    """tau_m1 = y_hat^T psi(e, e') per joint, eq. (46), with e = q_ref - q.
+
+    Adaptive law (55), as printed: y_hat' = +alpha (E^T P_2) psi(e, e'), E = [e, e']^T.
+    Joint j uses only its own error, so the law is decentralized by construction.
+
+    Parameters
+    ----------
+    alpha : array_like
+        Adaptation gains per joint (Simulation 2: 5000).
+    k1, k2 : float
+        Gains of the designed error dynamics, eq. (48)-(51).
+    q_lyap : array_like, shape (2, 2)
+        Q of eq. (32).
+    fuzzy : FuzzyBasis
+        Membership functions and input scaling.
+    y0 : float or array_like, shape (n, 9)
+        Initial weights.
+    n_joints : int
+        Number of joints; needed when ``alpha`` is a scalar.
+    """
+
+    alpha: np.ndarray
+    k1: float = 5.0
+    k2: float = 200.0
+    q_lyap: np.ndarray = field(default_factory=lambda: np.eye(2))
+    fuzzy: FuzzyBasis = field(default_factory=FuzzyBasis)
+    y0: np.ndarray | float = 0.0
+    n_joints: int = 0
+    name: str = "DAFC"
+    decentralized: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.n_joints and np.ndim(self.alpha) == 0:
+            raise ValueError("DecentralizedAdaptiveFuzzy: give n_joints, or one alpha per joint")
+        n = self.n_joints or np.size(self.alpha)
+        object.__setattr__(self, "n_joints", int(n))
+        object.__setattr__(self, "alpha", _per_joint(self.alpha, n, "controller.alpha"))
+        object.__setattr__(self, "y0", _initial_weights(self.y0, n, "controller.y0"))
+        object.__setattr__(self, "p", lyapunov_p(self.k1, self.k2, self.q_lyap))
+
+    @property
+    def n(self) -> int:
+        return self.n_joints
+
+    @property
+    def state_size(self) -> int:
+        return 9 * self.n
+
+    def init(self) -> np.ndarray:
+        return self.y0.reshape(-1).copy()
+
+    def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
+        e = ref.q - y.q
+        de = ref.dq - y.dq
+        psi = self.fuzzy(e, de)
+        y_hat = z.reshape(self.n, 9)
+        u = np.einsum("jl,jl->j", y_hat, psi)
+        ep2 = e * self.p[0, 1] + de * self.p[1, 1]
+        dy = (self.alpha * ep2)[:, None] * psi
+        return u, dy.reshape(-1)
+
+    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        return {"y_hat": z.reshape(z.shape[:-1] + (self.n, 9))}

@@ -1,0 +1,61 @@
+"""Step-size convergence study: run a scenario at dt, dt/2, dt/4, ... and compare MISE."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .api import simulate
+from .scenario import Scenario, load_scenario
+
+
+@dataclass(frozen=True)
+class StudyRow:
+    dt: float
+    mise: float
+    status: str
+    wall_time: float
+    change: float | None  # |MISE(dt) - MISE(2 dt)| / MISE(dt), None for the first row
+
+
+def dt_study(scenario: Scenario | str, dts: list[float]) -> list[StudyRow]:
+    """Simulate ``scenario`` at each step in ``dts`` (largest first) and report the relative
+    MISE change from each step to the next smaller one.
+
+    ``simulation.output_dt`` is kept fixed so that every run's MISE uses the same samples.
+    """
+    base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    rows: list[StudyRow] = []
+    prev = None
+    for dt in sorted(dts, reverse=True):
+        sc = load_scenario_like(base, {"simulation.dt": dt})
+        res = simulate(sc)
+        mise = res.metrics["mise"]
+        change = None if prev is None or res.diverged else abs(mise - prev) / abs(mise)
+        rows.append(StudyRow(dt, mise, res.status, res.meta["wall_time"], change))
+        prev = None if res.diverged else mise
+    return rows
+
+
+def load_scenario_like(base: Scenario, overrides: dict) -> Scenario:
+    """A copy of ``base`` with dotted-key overrides, validated like a loaded scenario."""
+    from .scenario import Scenario as _S, _apply, _format_error, build
+    from pydantic import ValidationError
+
+    raw = base.model_dump()
+    for k, v in overrides.items():
+        _apply(raw, k, v)
+    try:
+        sc = _S.model_validate(raw)
+    except ValidationError as exc:
+        raise _format_error(exc) from None
+    build(sc)
+    return sc
+
+
+def format_study(rows: list[StudyRow]) -> str:
+    """One line a run: dt, MISE, change against the previous (twice larger) step, status."""
+    out = []
+    for r in rows:
+        ch = "" if r.change is None else f", change {100 * r.change:.3g}%"
+        out.append(f"dt={r.dt:g} s: MISE={r.mise:.6g}{ch} [{r.status}, {r.wall_time:.1f} s wall]")
+    return "; ".join(out)

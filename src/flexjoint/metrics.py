@@ -1,0 +1,34 @@
+"""Metrics: pure functions of a :class:`~flexjoint.results.SimulationResult`."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import trapezoid
+
+
+def mise(t: np.ndarray, e: np.ndarray) -> float:
+    """Mean integral of squared error, eq. (64): (1/T) int_0^T sum_j e_j^2 dt (trapezoidal)."""
+    if t.size < 2 or t[-1] <= t[0]:
+        return float("nan")
+    return float(trapezoid(np.sum(e**2, axis=1), t) / (t[-1] - t[0]))
+
+
+def rms(t: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Per-joint root-mean-square over time, sqrt((1/T) int e_j^2 dt)."""
+    if t.size < 2 or t[-1] <= t[0]:
+        return np.full(e.shape[1], np.nan)
+    return np.sqrt(trapezoid(e**2, t, axis=0) / (t[-1] - t[0]))
+
+
+def summary(result) -> dict:
+    """The metrics of ``flexjoint run``'s metrics.json: mise, rms_error, max_abs_error and
+    max_abs_torque (per joint, SI units), status and the final simulated time."""
+    e = result.e
+    return {
+        "mise": mise(result.t, e),
+        "rms_error": rms(result.t, e).tolist(),
+        "max_abs_error": np.abs(e).max(axis=0).tolist(),
+        "max_abs_torque": np.abs(result.tau).max(axis=0).tolist(),
+        "status": result.status,
+        "t_final": float(result.t[-1]),
+    }

@@ -1,0 +1,100 @@
+"""The flexible-joint plant of eq. (4)-(5) as a pure right-hand side, plus its energy, its
+stiffest mode and its stiff-joint (rigid) limit.
+
+State layout: ``x = [q, q', theta, theta']`` (4n), link angles q and motor angles theta in rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from .dynamics import gravity, mass_and_bias, mass_matrix, potential_energy
+from .model import FlexibleArm
+
+
+def split_state(x: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(q, q', theta, theta')`` views of a plant state (works on time-first arrays too)."""
+    return x[..., :n], x[..., n:2 * n], x[..., 2 * n:3 * n], x[..., 3 * n:4 * n]
+
+
+def rest_state(arm: FlexibleArm, q0: np.ndarray, preload: bool = False) -> np.ndarray:
+    """A state at rest at link angles ``q0``.
+
+    With ``preload=False`` the springs are relaxed (theta = q / r). With ``preload=True`` they
+    carry gravity, theta = (q + K^-1 G(q)) / r, so the arm is in static balance.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    d = arm.drive
+    theta = q0 / d.r
+    if preload:
+        theta = (q0 + gravity(arm.rigid, q0) / d.K) / d.r
+    return np.concatenate((q0, np.zeros(arm.n), theta, np.zeros(arm.n)))
+
+
+def flexible_dynamics(arm: FlexibleArm, x: np.ndarray, tau_m: np.ndarray,
+                      tau_ext: np.ndarray | None = None, terms=mass_and_bias) -> np.ndarray:
+    """Time derivative of the plant state, eq. (4)-(5).
+
+    D(q) q'' + C(q, q') q' + G(q) = K (r theta - q) - phi
+    J theta'' + B theta' + r K (r theta - q) = tau_m
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    x : ndarray, shape (4n,)
+    tau_m : ndarray, shape (n,)
+        Motor torques, N m.
+    tau_ext : ndarray, shape (n,), optional
+        External disturbance phi on the link side (eq. 39), N m.
+    terms : callable
+        ``terms(rigid, q, dq) -> (D, C q' + G)``: :func:`flexjoint.dynamics.mass_and_bias`
+        (NumPy reference) or its compiled twin :func:`flexjoint.kernels.mass_and_bias`.
+    """
+    n = arm.n
+    q, dq, theta, dtheta = split_state(np.asarray(x, dtype=float), n)
+    d = arm.drive
+    spring = d.K * (d.r * theta - q)
+    mass, bias = terms(arm.rigid, q, dq)
+    rhs = spring - bias
+    if tau_ext is not None:
+        rhs = rhs - tau_ext
+    ddq = np.linalg.solve(mass, rhs)
+    ddtheta = (tau_m - d.B * dtheta - d.r * spring) / d.J
+    return np.concatenate((dq, ddq, dtheta, ddtheta))
+
+
+def energy(arm: FlexibleArm, x: np.ndarray) -> float:
+    """Total mechanical energy: link and rotor kinetic, gravity and spring potential, J."""
+    n = arm.n
+    q, dq, theta, dtheta = split_state(np.asarray(x, dtype=float), n)
+    d = arm.drive
+    kinetic = 0.5 * dq @ mass_matrix(arm.rigid, q) @ dq + 0.5 * np.sum(d.J * dtheta**2)
+    spring = 0.5 * np.sum(d.K * (d.r * theta - q) ** 2)
+    return float(kinetic + spring + potential_energy(arm.rigid, q))
+
+
+def stiffest_mode(arm: FlexibleArm, q: np.ndarray) -> float:
+    """Largest undamped natural frequency (rad/s) of the linearised plant at link angles ``q``.
+
+    Solves the generalised eigenproblem of the spring stiffness, [[K, -rK], [-rK, r^2 K]], over
+    the inertia it acts on, blockdiag(D(q), J).
+    """
+    d = arm.drive
+    kmat = np.block([[np.diag(d.K), -np.diag(d.r * d.K)], [-np.diag(d.r * d.K), np.diag(d.r**2 * d.K)]])
+    mmat = scipy.linalg.block_diag(mass_matrix(arm.rigid, q), np.diag(d.J))
+    return float(np.sqrt(scipy.linalg.eigh(kmat, mmat, eigvals_only=True).max()))
+
+
+def rigid_limit_dynamics(arm: FlexibleArm, x_rigid: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
+    """The K -> infinity limit of eq. (4)-(5): a rigid arm with reflected rotor inertia.
+
+    With q = r theta, (D + J / r^2) q'' + (C + B / r^2) q' + G = tau_m / r.
+    ``x_rigid = [q, q']``; returns its derivative.
+    """
+    n = arm.n
+    q, dq = x_rigid[:n], x_rigid[n:]
+    d = arm.drive
+    mass, bias = mass_and_bias(arm.rigid, q, dq)
+    ddq = np.linalg.solve(mass + np.diag(d.J / d.r**2), tau_m / d.r - bias - d.B / d.r**2 * dq)
+    return np.concatenate((dq, ddq))

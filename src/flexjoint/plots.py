@@ -1,0 +1,106 @@
+"""Figures from results. Every function takes ``ax=None`` and returns the axes; none calls
+``show()``."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .fuzzy import RULES  # noqa: E402
+
+
+def _axes(ax):
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
+    return ax
+
+
+def _mark_divergence(ax, result) -> None:
+    if result.diverged:
+        ax.axvline(result.t[-1], color="crimson", ls="--", lw=1)
+        ax.text(result.t[-1], 0.98, f" {result.status.split(' (')[0]}", color="crimson", va="top",
+                transform=ax.get_xaxis_transform(), fontsize=8)
+
+
+def plot_reference(result, ax=None):
+    """Desired joint angles q_ref(t) (the paper's Fig. 3)."""
+    ax = _axes(ax)
+    for j in range(result.n):
+        ax.plot(result.t, result.q_ref[:, j], lw=1.6 - 0.3 * j, label=f"joint {j + 1}")
+    ax.set(xlabel="time (s)", ylabel="q_ref (rad)", title="Desired trajectory, eq. (63)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_errors(result, ax=None, title: str | None = None):
+    """Tracking errors e = q_ref - q per joint (the paper's Fig. 4 and 7)."""
+    ax = _axes(ax)
+    for j in range(result.n):
+        ax.plot(result.t, result.e[:, j], lw=1, label=f"e{j + 1}")
+    ax.set(xlabel="time (s)", ylabel="e (rad)", title=title or "Tracking error")
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    _mark_divergence(ax, result)
+    return ax
+
+
+def plot_torques(result, ax=None, title: str | None = None):
+    """Motor torques tau_m per joint (the paper's Fig. 5 and 8)."""
+    ax = _axes(ax)
+    for j in range(result.n):
+        ax.plot(result.t, result.tau[:, j], lw=1, label=f"motor {j + 1}")
+    ax.set(xlabel="time (s)", ylabel="tau_m (N m)", title=title or "Motor torque")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    _mark_divergence(ax, result)
+    return ax
+
+
+def plot_weights(result, key: str, joint: int, ax=None, title: str | None = None):
+    """The nine adaptive weights ``key`` ("f_hat" or "y_hat") of one joint (0-based) over time
+    (the paper's Fig. 6 and 9). Rules are labelled in Table 1 order."""
+    ax = _axes(ax)
+    w = result.weights[key][:, joint, :]
+    for l in range(9):
+        ax.plot(result.t, w[:, l], lw=1, label=f"{l + 1} ({RULES[l][0]},{RULES[l][1]})",
+                ls="-" if l < 5 else "--")
+    sym = {"f_hat": "f̂", "y_hat": "ŷ"}.get(key, key)
+    ax.set(xlabel="time (s)", ylabel=f"{sym} (N m)", title=title or f"Adaptive weights {sym}, joint {joint + 1}")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    _mark_divergence(ax, result)
+    return ax
+
+
+def save(ax, path) -> None:
+    """Write the axes' figure to ``path`` and close it."""
+    fig = ax.figure
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_figures(result, folder) -> list:
+    """The standard figures of one run, written to ``folder``; returns their paths."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    name = result.meta.get("scenario", "run")
+    paths = []
+    for stem, draw in (("reference", lambda: plot_reference(result)),
+                       ("tracking_error", lambda: plot_errors(result, title=f"Tracking error — {name}")),
+                       ("motor_torque", lambda: plot_torques(result, title=f"Motor torque — {name}"))):
+        p = folder / f"{stem}.png"
+        save(draw(), p)
+        paths.append(p)
+    for key in result.weights:
+        for j in range(result.n):
+            p = folder / f"{key}_joint{j + 1}.png"
+            save(plot_weights(result, key, j), p)
+            paths.append(p)
+    return paths

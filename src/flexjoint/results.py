@@ -1,0 +1,80 @@
+"""The result of a closed-loop simulation: time-first arrays plus metadata."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .plant import split_state
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """Time-first arrays of one run, and how it was computed.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+    x : ndarray (N, 4n)
+        Plant states [q, q', theta, theta'].
+    z : ndarray (N, m)
+        Controller states (adaptive weights).
+    tau : ndarray (N, n)
+        Motor torques applied at each sample, N m.
+    q_ref, dq_ref : ndarray (N, n)
+        Desired link angles and rates.
+    weights : dict of str to ndarray
+        Named views of z, e.g. ``"f_hat"`` and ``"y_hat"`` of shape (N, n, 9).
+    status : str
+        ``"ok"`` or ``"diverged at t=... s (...)"``.
+    meta : dict
+        Solver, dt, steps, wall time and whatever else the run recorded.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+    tau: np.ndarray
+    q_ref: np.ndarray
+    dq_ref: np.ndarray
+    weights: dict
+    status: str
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.q_ref.shape[1]
+
+    @property
+    def q(self) -> np.ndarray:
+        return split_state(self.x, self.n)[0]
+
+    @property
+    def dq(self) -> np.ndarray:
+        return split_state(self.x, self.n)[1]
+
+    @property
+    def theta(self) -> np.ndarray:
+        return split_state(self.x, self.n)[2]
+
+    @property
+    def dtheta(self) -> np.ndarray:
+        return split_state(self.x, self.n)[3]
+
+    @property
+    def e(self) -> np.ndarray:
+        """Tracking error e = q_ref - q (the paper's sign)."""
+        return self.q_ref - self.q
+
+    @property
+    def diverged(self) -> bool:
+        return self.status != "ok"
+
+    @cached_property
+    def metrics(self) -> dict:
+        """MISE, per-joint RMS and max |e|, per-joint max |tau_m| (see :mod:`flexjoint.metrics`)."""
+        from .metrics import summary
+
+        return summary(self)

@@ -1,0 +1,335 @@
+"""Scenarios: TOML files with provenance, validated, overridable with dotted keys.
+
+``load_scenario("paper-sim1", overrides={"drive.K": 1e5})`` returns an immutable
+:class:`Scenario`; :func:`build` turns it into the plant, controller and reference objects.
+Unknown keys are errors. Every error is an :class:`~flexjoint.errors.InputError` whose one-line
+message names the field and what would be valid.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import InputError
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegFloat = Annotated[float, Field(ge=0)]
+PerJointPositive = PositiveFloat | list[PositiveFloat]
+PerJointNonNeg = NonNegFloat | list[NonNegFloat]
+Weights = float | list[float] | list[list[float]]
+
+CONTROLLER_PARTS = ("fl", "dafc", "compensator")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class LinkSpec(_Strict):
+    d: float
+    a: float
+    alpha: float
+    mass: PositiveFloat = Field(description="kg")
+    com: list[float] = Field(min_length=3, max_length=3, description="m, in frame i")
+    inertia: list[float] | list[list[float]] = Field(description="kg m^2 about the COM, frame-i axes")
+    offset: float = 0.0
+
+
+class ArmSpec(_Strict):
+    preset: Literal["paper", "planar-two-link", "puma560-3links"] | None = "paper"
+    links: list[LinkSpec] | None = None
+    gravity: list[float] = Field(default=[0.0, 0.0, -9.81], min_length=3, max_length=3)
+
+
+class DriveSpec(_Strict):
+    r: PerJointPositive = Field(description="gear ratio, q = r theta")
+    J: PerJointPositive = Field(description="motor inertia, kg m^2")
+    B: PerJointNonNeg = Field(description="motor damping, N m s/rad")
+    K: PerJointPositive = Field(description="joint stiffness, N m/rad")
+
+
+class InitialSpec(_Strict):
+    q: list[float] | None = Field(default=None, description="initial link angles (default q_ref(0)), rad")
+    preload: bool = Field(default=False, description="springs carry gravity at t = 0")
+
+
+class ReferenceSpec(_Strict):
+    kind: Literal["cubic"] = "cubic"
+    q0: float | list[float] = 0.0
+    q1: float | list[float] = float(np.pi / 2)
+    duration: PositiveFloat = 20.0
+
+
+class FuzzyScaling(_Strict):
+    x: PositiveFloat = 1.0
+    dx: PositiveFloat = 1.0
+
+
+class ControllerSpec(_Strict):
+    kind: str = Field(description="parts joined by '+': fl, dafc, compensator")
+    kp: PerJointPositive = 200.0
+    kd: PerJointPositive = 5.0
+    k1: PositiveFloat = 5.0
+    k2: PositiveFloat = 200.0
+    Q: list[list[float]] = [[1.0, 0.0], [0.0, 1.0]]
+    gamma: PerJointPositive = 10.0
+    alpha: PerJointPositive = 5000.0
+    f0: Weights = 0.0
+    y0: Weights = 0.0
+    sigma: PositiveFloat = 0.3
+    compensator_scale: FuzzyScaling = FuzzyScaling()
+    dafc_scale: FuzzyScaling = FuzzyScaling()
+
+
+class SimulationSpec(_Strict):
+    engine: Literal["fast", "reference"] = "fast"
+    solver: Literal["rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"] = "rk4"
+    dt: PositiveFloat = 1e-3
+    t_final: PositiveFloat = 20.0
+    output_dt: PositiveFloat | None = None
+    control_rate: PositiveFloat | None = Field(default=None, description="Hz; sampled control with ZOH")
+    rtol: PositiveFloat = 1e-8
+    atol: PositiveFloat = 1e-10
+    max_step: PositiveFloat = 1e-3
+    max_state: PositiveFloat = 1e4
+
+
+class Scenario(_Strict):
+    """A validated, immutable scenario. ``model_dump()`` gives the resolved dictionary."""
+
+    name: str
+    description: str = ""
+    provenance: dict[str, Any] = {}
+    arm: ArmSpec = ArmSpec()
+    drive: DriveSpec
+    initial: InitialSpec = InitialSpec()
+    reference: ReferenceSpec = ReferenceSpec()
+    controller: ControllerSpec
+    simulation: SimulationSpec = SimulationSpec()
+
+
+_SECTIONS = {"arm": ArmSpec, "drive": DriveSpec, "initial": InitialSpec, "reference": ReferenceSpec,
+             "controller": ControllerSpec, "simulation": SimulationSpec,
+             "controller.compensator_scale": FuzzyScaling, "controller.dafc_scale": FuzzyScaling}
+
+
+def scenario_dir():
+    """The folder of the built-in scenario files."""
+    return resources.files("flexjoint") / "scenarios"
+
+
+def list_scenarios() -> dict[str, str]:
+    """Built-in scenario names and their descriptions."""
+    out = {}
+    for f in sorted(scenario_dir().iterdir(), key=lambda p: p.name):
+        if f.name.endswith(".toml"):
+            out[f.name[:-5]] = tomllib.loads(f.read_text()).get("description", "")
+    return out
+
+
+def _read(name_or_path: str | Path) -> tuple[dict, str]:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise InputError("scenario", f"file {str(path)!r} not found")
+        text, origin = path.read_text(), str(path)
+    else:
+        f = scenario_dir() / f"{name_or_path}.toml"
+        if not f.is_file():
+            raise InputError("scenario", f"unknown scenario {str(name_or_path)!r}; built-in ones: "
+                             f"{', '.join(list_scenarios())} (or give a path to a .toml file)")
+        text, origin = f.read_text(), f"built-in {name_or_path}"
+    try:
+        return tomllib.loads(text), origin
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError("scenario", f"{origin} is not valid TOML: {exc}") from None
+
+
+def parse_value(text: str) -> Any:
+    """Parse an override value as TOML (numbers, booleans, arrays, quoted strings); bare words
+    are taken as strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_assignment(item: str) -> tuple[str, Any]:
+    """Split ``key=value`` from the command line."""
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise InputError("--set", f"expected key=value (e.g. drive.K=1e5), got {item!r}")
+    return key.strip(), parse_value(value.strip())
+
+
+def _expand_arm(raw: dict) -> None:
+    arm = raw.setdefault("arm", {})
+    if isinstance(arm, dict) and arm.get("links") is None:
+        preset = arm.get("preset", "paper")
+        rigid = _preset_arm(preset)
+        if rigid is not None:
+            arm["links"] = [_link_dict(ln) for ln in rigid.links]
+            arm.setdefault("gravity", rigid.gravity.tolist())
+
+
+def _apply(raw: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    if parts[:2] == ["arm", "links"]:
+        _expand_arm(raw)
+    node: Any = raw
+    for i, part in enumerate(parts[:-1]):
+        where = ".".join(parts[: i + 1])
+        if isinstance(node, list):
+            node = node[_index(node, part, ".".join(parts[:i]))]
+        elif isinstance(node, dict):
+            node = node.setdefault(part, {})
+        else:
+            raise InputError(key, f"{where} is a value, not a table; it has no field {parts[i + 1]!r}")
+    last = parts[-1]
+    if isinstance(node, list):
+        node[_index(node, last, ".".join(parts[:-1]))] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise InputError(key, f"{'.'.join(parts[:-1])} is a value, not a table")
+
+
+def _index(seq: list, part: str, where: str) -> int:
+    if not part.isdigit() or not 1 <= int(part) <= len(seq):
+        raise InputError(where, f"has {len(seq)} entries, numbered 1..{len(seq)}; got {part!r}")
+    return int(part) - 1
+
+
+def _format_error(exc: ValidationError) -> InputError:
+    errors = exc.errors()
+    # of the errors a union field raises, the longest location is the member the input matched
+    err = max(errors, key=lambda e: (len(e["loc"]) if e["loc"][:2] == errors[0]["loc"][:2] else 0))
+    # drop pydantic's union-member tags ("constrained-float", "list[float]") from the location
+    path = [p for p in err["loc"] if isinstance(p, int) or not any(ch in p for ch in "[-")]
+    path = [p for p in path if p not in ("float", "int", "str", "bool")]
+    loc = ".".join(str(p + 1) if isinstance(p, int) else str(p) for p in path)
+    if err["type"] == "extra_forbidden":
+        parent = ".".join(str(p) for p in err["loc"][:-1] if not isinstance(p, int))
+        model = _SECTIONS.get(parent, Scenario if not parent else None)
+        if parent == "arm.links":
+            model = LinkSpec
+        valid = ", ".join(model.model_fields) if model else "see the docs"
+        return InputError(loc, f"unknown key; valid keys{' in ' + parent if parent else ''}: {valid}")
+    if err["type"] == "missing":
+        return InputError(loc, "is required")
+    got = err.get("input")
+    got_text = "" if isinstance(got, dict) else f" (got {got!r})"
+    return InputError(loc, f"{err['msg']}{got_text}")
+
+
+def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path, and apply dotted-key overrides.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"paper-sim1"`` etc. (see :func:`list_scenarios`) or a path to a ``.toml`` file.
+    overrides : dict, optional
+        ``{"drive.K": 1e5, "simulation.dt": 5e-4, ...}``; values may be strings, parsed as TOML.
+
+    Returns
+    -------
+    Scenario
+        Validated and resolved (the arm's links are filled in from its preset).
+    """
+    raw, origin = _read(name_or_path)
+    raw = copy.deepcopy(raw)
+    raw.setdefault("name", Path(str(name_or_path)).stem)
+    for key, value in (overrides or {}).items():
+        _apply(raw, key, parse_value(value) if isinstance(value, str) else value)
+    _expand_arm(raw)
+    try:
+        scenario = Scenario.model_validate(raw)
+    except ValidationError as exc:
+        raise _format_error(exc) from None
+    build(scenario)  # model-level checks (inertia definiteness, per-joint sizes, dt bound later)
+    return scenario
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The resolved scenario as TOML text."""
+    import tomli_w
+
+    data = scenario.model_dump(exclude_none=True)
+    return tomli_w.dumps(data)
+
+
+def _link_dict(link) -> dict:
+    return {"d": link.d, "a": link.a, "alpha": link.alpha, "mass": link.mass, "com": link.com.tolist(),
+            "inertia": np.diag(link.inertia).tolist() if np.allclose(link.inertia, np.diag(np.diag(link.inertia)))
+            else link.inertia.tolist(), "offset": link.offset}
+
+
+def _preset_arm(preset: str | None):
+    from . import presets
+
+    table = {"paper": presets.paper_rigid_arm, "planar-two-link": presets.planar_two_link,
+             "puma560-3links": presets.puma560_three_links}
+    if preset is None:
+        return None
+    if preset not in table:
+        raise InputError("arm.preset", f"unknown preset {preset!r}; choose one of {', '.join(table)}")
+    return table[preset]()
+
+
+def build(scenario: Scenario):
+    """Turn a scenario into ``(arm, controller, reference)`` objects."""
+    from .control import DecentralizedAdaptiveFuzzy, FeedbackLinearization, FlexibilityCompensator, Sum
+    from .fuzzy import FuzzyBasis
+    from .model import Drive, FlexibleArm, Link, RigidArm
+    from .reference import Cubic
+
+    spec = scenario.arm
+    links = tuple(
+        Link(d=ls.d, a=ls.a, alpha=ls.alpha, mass=ls.mass, com=ls.com, inertia=ls.inertia, offset=ls.offset,
+             name=f"arm.links.{i + 1}")
+        for i, ls in enumerate(spec.links or ()))
+    rigid = RigidArm(links=links, gravity=spec.gravity, name=spec.preset or "custom")
+    d = scenario.drive
+    arm = FlexibleArm(rigid, Drive(r=d.r, J=d.J, B=d.B, K=d.K, n=rigid.n))
+    n = rigid.n
+    c = scenario.controller
+    parts = [p.strip() for p in c.kind.split("+")]
+    unknown = [p for p in parts if p not in CONTROLLER_PARTS]
+    if unknown or not parts or len(set(parts)) != len(parts):
+        raise InputError("controller.kind", f"{c.kind!r} is not valid; join distinct parts from "
+                         f"{', '.join(CONTROLLER_PARTS)} with '+', e.g. \"fl+compensator\"")
+    q_lyap = np.array(c.Q, dtype=float)
+    engine = scenario.simulation.engine
+    if engine == "fast":
+        from .kernels import mass_and_bias as terms
+    else:
+        from .dynamics import mass_and_bias as terms
+    built = []
+    for part in parts:
+        if part == "fl":
+            built.append(FeedbackLinearization(arm, c.kp, c.kd, terms))
+        elif part == "dafc":
+            built.append(DecentralizedAdaptiveFuzzy(
+                c.alpha, c.k1, c.k2, q_lyap, FuzzyBasis(c.dafc_scale.x, c.dafc_scale.dx, c.sigma, engine), c.y0, n_joints=n))
+        else:
+            built.append(FlexibilityCompensator(
+                arm.drive.r, c.gamma, c.k1, c.k2, q_lyap,
+                FuzzyBasis(c.compensator_scale.x, c.compensator_scale.dx, c.sigma, engine), c.f0))
+    controller = built[0] if len(built) == 1 else Sum(tuple(built))
+    r = scenario.reference
+    q0 = np.broadcast_to(np.asarray(r.q0, dtype=float), (n,))
+    q1 = np.broadcast_to(np.asarray(r.q1, dtype=float), (n,))
+    if np.size(r.q0) not in (1, n) or np.size(r.q1) not in (1, n):
+        raise InputError("reference.q0/q1", f"need 1 or {n} values")
+    reference = Cubic(q0, q1, r.duration)
+    if scenario.initial.q is not None and len(scenario.initial.q) != n:
+        raise InputError("initial.q", f"needs {n} values, got {len(scenario.initial.q)}")
+    return arm, controller, reference

@@ -1,0 +1,264 @@
+"""Closed-loop simulation: plant and controller state integrated together.
+
+The default is fixed-step RK4 with the control evaluated inside the right-hand side
+(continuous control, as an ODE-solver simulation of the paper does). Options: an adaptive
+scipy solver with explicit tolerances, and sampled control with a zero-order hold.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .control.base import Measurement
+from .errors import InputError
+from .model import FlexibleArm
+from .plant import flexible_dynamics, rest_state, split_state, stiffest_mode
+from .results import SimulationResult
+
+#: |lambda dt| limit of classical RK4 on the imaginary axis (undamped oscillation).
+RK4_STABILITY = 2.0 * math.sqrt(2.0)
+
+
+@dataclass(frozen=True)
+class RK4:
+    """Classical fixed-step 4th-order Runge-Kutta with step ``dt`` (s)."""
+
+    dt: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise InputError("simulation.dt", f"must be a positive step in s, got {self.dt}")
+
+    @property
+    def name(self) -> str:
+        return "rk4"
+
+
+@dataclass(frozen=True)
+class Adaptive:
+    """An adaptive scipy ``solve_ivp`` method with explicit tolerances."""
+
+    method: str = "DOP853"
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    max_step: float = math.inf
+
+    def __post_init__(self) -> None:
+        if self.method not in ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"):
+            raise InputError("simulation.method", f"unknown method {self.method!r}; use RK45, RK23, DOP853, Radau, BDF or LSODA")
+        for attr in ("rtol", "atol", "max_step"):
+            if not getattr(self, attr) > 0:
+                raise InputError(f"simulation.{attr}", f"must be > 0, got {getattr(self, attr)}")
+
+    @property
+    def name(self) -> str:
+        return f"scipy-{self.method}"
+
+
+def rk4_step_bound(arm: FlexibleArm, q: np.ndarray) -> tuple[float, float]:
+    """(largest stable RK4 step, stiffest mode frequency in rad/s) at link angles ``q``."""
+    omega = stiffest_mode(arm, q)
+    return RK4_STABILITY / omega, omega
+
+
+def _check_multiple(value: float, dt: float, field: str) -> int:
+    k = round(value / dt)
+    if k < 1 or abs(k * dt - value) > 1e-9 * value:
+        raise InputError(field, f"must be a whole multiple of simulation.dt = {dt:g} s, got {value:g} s")
+    return k
+
+
+def simulate_closed_loop(
+    arm: FlexibleArm,
+    controller,
+    reference: Callable,
+    t_final: float,
+    solver: RK4 | Adaptive,
+    x0: np.ndarray | None = None,
+    z0: np.ndarray | None = None,
+    control_rate: float | None = None,
+    output_dt: float | None = None,
+    disturbance: Callable[[float], np.ndarray] | None = None,
+    max_state: float = 1e4,
+    engine: str = "fast",
+) -> SimulationResult:
+    """Simulate the plant of eq. (4)-(5) under ``controller`` tracking ``reference``.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The true plant.
+    controller : Controller
+        Called as ``controller(t, y, ref, z) -> (u, dz)``; its state z is integrated here.
+    reference : callable
+        ``reference(t) -> RefSample``.
+    t_final : float
+        Horizon in s.
+    solver : RK4 or Adaptive
+    x0 : ndarray (4n,), optional
+        Initial plant state; default at rest at q_ref(0) with relaxed springs.
+    z0 : ndarray, optional
+        Initial controller state; default ``controller.init()``.
+    control_rate : float, optional
+        If given (Hz), sampled control: u and dz are computed every 1/rate s and held (RK4 only).
+    output_dt : float, optional
+        Spacing of the stored samples (a multiple of dt for RK4); default every step.
+    disturbance : callable, optional
+        External link-side torque phi(t) of eq. (39).
+    max_state : float
+        A plant state entry beyond this magnitude (rad, rad/s) counts as divergence.
+    engine : {"fast", "reference"}
+        How the plant evaluates D and C q' + G: compiled kernels, or the NumPy reference.
+        (Controllers carry their own choice; :func:`flexjoint.simulate` sets both.)
+
+    Returns
+    -------
+    SimulationResult
+        ``status`` is ``"ok"`` or ``"diverged at t=..."``; a diverged run keeps what it computed.
+    """
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise InputError("simulation.t_final", f"must be a positive horizon in s, got {t_final}")
+    terms = _terms(engine)
+    n = arm.n
+    nx = 4 * n
+    x0 = rest_state(arm, reference(0.0).q) if x0 is None else np.asarray(x0, dtype=float)
+    z0 = controller.init() if z0 is None else np.asarray(z0, dtype=float)
+    s0 = np.concatenate((x0, z0))
+    meta = {"solver": solver.name, "engine": engine, "t_final": float(t_final), "max_state": max_state,
+            "control": "continuous" if control_rate is None else f"zoh@{control_rate:g}Hz"}
+
+    def control(t, s):
+        q, dq, th, dth = split_state(s[:nx], n)
+        return controller(t, Measurement(q, dq, th, dth), reference(t), s[nx:])
+
+    def plant(t, s, u):
+        return flexible_dynamics(arm, s[:nx], u, None if disturbance is None else disturbance(t), terms)
+
+    def rhs(t, s):
+        u, dz = control(t, s)
+        return np.concatenate((plant(t, s, u), dz)), u
+
+    start = time.perf_counter()
+    with np.errstate(all="ignore"):
+        if isinstance(solver, RK4):
+            out = _run_rk4(arm, solver.dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta)
+        else:
+            if control_rate is not None:
+                raise InputError("simulation.control_rate", "sampled control needs simulation.solver = \"rk4\"")
+            out = _run_adaptive(solver, t_final, s0, rhs, output_dt, nx, max_state, meta)
+    meta["wall_time"] = time.perf_counter() - start
+    t, s, tau, status = out
+    refs = [reference(ti) for ti in t]
+    q_ref = np.array([r.q for r in refs]).reshape(len(t), n)
+    dq_ref = np.array([r.dq for r in refs]).reshape(len(t), n)
+    return SimulationResult(t=t, x=s[:, :nx], z=s[:, nx:], tau=tau, q_ref=q_ref, dq_ref=dq_ref,
+                            weights=controller.unpack(s[:, nx:]), status=status, meta=meta)
+
+
+def _terms(engine: str):
+    if engine == "fast":
+        from .kernels import mass_and_bias as fast
+
+        return fast
+    if engine == "reference":
+        from .dynamics import mass_and_bias as reference
+
+        return reference
+    raise InputError("simulation.engine", f"must be \"fast\" or \"reference\", got {engine!r}")
+
+
+def _bad(s: np.ndarray, nx: int, max_state: float) -> str | None:
+    if not np.all(np.isfinite(s)):
+        return "non-finite state"
+    peak = np.abs(s[:nx]).max()
+    if peak > max_state:
+        return f"|state| = {peak:.3g} > max_state = {max_state:g}"
+    return None
+
+
+def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta):
+    bound, omega = rk4_step_bound(arm, s0[: arm.n])
+    if dt > bound:
+        raise InputError(
+            "simulation.dt",
+            f"{dt:g} s exceeds the RK4 stability bound 2*sqrt(2)/omega_max = {bound:.3g} s of the stiffest "
+            f"joint mode (omega_max = {omega:.4g} rad/s); use simulation.dt <= {bound:.3g}",
+        )
+    steps = int(round(t_final / dt))
+    if abs(steps * dt - t_final) > 1e-9 * t_final:
+        raise InputError("simulation.dt", f"{dt:g} s does not divide t_final = {t_final:g} s into whole steps")
+    every = 1 if output_dt is None else _check_multiple(output_dt, dt, "simulation.output_dt")
+    hold = None if control_rate is None else _check_multiple(1.0 / control_rate, dt, "simulation.control_rate (its period)")
+    meta.update(dt=dt, stability_bound=bound, omega_max=omega)
+    n_out = steps // every + 1
+    ts = np.empty(n_out)
+    ss = np.empty((n_out, s0.size))
+    us = np.empty((n_out, arm.n))
+    s = s0.copy()
+    status = "ok"
+    k_out = 0
+    half = 0.5 * dt
+    u_held = dz_held = None
+    for k in range(steps + 1):
+        t = k * dt
+        if hold is None:
+            k1, u = rhs(t, s)
+        else:
+            if k % hold == 0:
+                u_held, dz_held = control(t, s)
+            u = u_held
+
+            def f(tt, ss_, _u=u_held, _dz=dz_held):
+                return np.concatenate((plant(tt, ss_, _u), _dz)), _u
+
+            k1 = f(t, s)[0]
+        if k % every == 0:
+            ts[k_out], ss[k_out], us[k_out] = t, s, u
+            k_out += 1
+        if k == steps:
+            break
+        step_fn = rhs if hold is None else f
+        k2 = step_fn(t + half, s + half * k1)[0]
+        k3 = step_fn(t + half, s + half * k2)[0]
+        k4 = step_fn(t + dt, s + dt * k3)[0]
+        s_new = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        reason = _bad(s_new, nx, max_state)
+        if reason is not None:
+            status = f"diverged at t={t + dt:.4g} s ({reason})"
+            if k % every != 0:  # keep the last good state too
+                ts[k_out], ss[k_out], us[k_out] = t, s, u
+                k_out += 1
+            break
+        s = s_new
+    meta["steps"] = k
+    return ts[:k_out], ss[:k_out], us[:k_out], status
+
+
+def _run_adaptive(solver, t_final, s0, rhs, output_dt, nx, max_state, meta):
+    def fun(t, s):
+        return rhs(t, s)[0]
+
+    def runaway(t, s):
+        return max_state - np.abs(s[:nx]).max() if np.all(np.isfinite(s)) else -1.0
+
+    runaway.terminal = True
+    grid = None if output_dt is None else np.arange(0.0, t_final + 0.5 * output_dt, output_dt)
+    sol = solve_ivp(fun, (0.0, t_final), s0, method=solver.method, t_eval=grid, rtol=solver.rtol,
+                    atol=solver.atol, max_step=solver.max_step, events=runaway)
+    meta.update(rtol=solver.rtol, atol=solver.atol, steps=int(sol.t.size), nfev=int(sol.nfev))
+    t, s = sol.t, sol.y.T
+    good = np.all(np.isfinite(s), axis=1)
+    t, s = t[good], s[good]
+    status = "ok"
+    if sol.status == 1 and sol.t_events[0].size:
+        status = f"diverged at t={sol.t_events[0][0]:.4g} s (|state| > max_state = {max_state:g})"
+    elif sol.status != 0:
+        status = f"diverged at t={t[-1] if t.size else 0.0:.4g} s (solver: {sol.message})"
+    tau = np.array([rhs(ti, si)[1] for ti, si in zip(t, s)]).reshape(t.size, -1)
+    return t, s, tau, status

@@ -1,0 +1,98 @@
+"""The command line: list, run, bad input (one line, exit 2, no traceback), divergence (exit 3)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from flexjoint.cli import main
+
+
+def _run(args):
+    return CliRunner().invoke(main, args, catch_exceptions=False)
+
+
+def test_list_shows_paper_scenarios():
+    res = _run(["list"])
+    assert res.exit_code == 0
+    for name in ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff"):
+        assert name in res.output
+
+
+def test_run_writes_all_outputs(tmp_path):
+    out = tmp_path / "run"
+    res = _run(["run", "paper-sim1", "--out", str(out), "--set", "simulation.t_final=0.1",
+                "--set", "drive.K=2e4"])
+    assert res.exit_code == 0, res.output
+    assert "paper-sim1: ok" in res.output and "MISE=" in res.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("mise", "rms_error", "max_abs_error", "max_abs_torque", "status", "t_final"):
+        assert key in metrics
+    assert metrics["status"] == "ok" and metrics["t_final"] == pytest.approx(0.1)
+    assert len(metrics["max_abs_error"]) == 3
+    resolved = (out / "scenario.toml").read_text()
+    assert "K = 20000.0" in resolved and "t_final = 0.1" in resolved
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[:2] == ["t", "q_ref_1"] and "tau_m_3" in header and "f_hat_2_9" in header
+    figures = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert {"tracking_error.png", "motor_torque.png", "reference.png", "f_hat_joint2.png"} <= set(figures)
+
+
+BAD = [
+    (["run", "no-such-scenario"], "scenario: unknown scenario"),
+    (["run", "missing.toml"], "scenario: file"),
+    (["run", "MALFORMED"], "not valid TOML"),
+    (["run", "paper-sim1", "--set", "drive.stiffness=1e4"], "drive.stiffness: unknown key"),
+    (["run", "paper-sim1", "--set", "simulation.dt=fast"], "simulation.dt: Input should be a valid number"),
+    (["run", "paper-sim1", "--set", "arm.links.2.mass=0"], "arm.links.2.mass: Input should be greater than 0"),
+    (["run", "paper-sim1", "--set", "drive.K=-1e4"], "drive.K: Input should be greater than 0"),
+    (["run", "paper-sim1", "--set", "drive.J=0"], "drive.J: Input should be greater than 0"),
+    (["run", "paper-sim1", "--set", "simulation.dt=-1e-4"], "simulation.dt: Input should be greater than 0"),
+    (["run", "paper-sim1", "--set", "arm.links.1.inertia=[0.34, -0.36, 0.31]"], "arm.links.1.inertia: must be positive definite"),
+    (["run", "paper-sim1", "--set", "simulation.dt=0.01", "--set", "simulation.t_final=1"], "exceeds the RK4 stability bound"),
+    (["run", "paper-sim1", "--set", "drive.K=[1e4, 2e4]"], "drive.K: needs 1 value (broadcast) or 3 values"),
+    (["run", "paper-sim1", "--set", "drive.K"], "--set: expected key=value"),
+    (["run", "paper-sim1", "--set", "controller.kind=pid"], "controller.kind: 'pid' is not valid"),
+    (["run", "paper-sim1", "--set", "arm.links.4.mass=1"], "arm.links: has 3 entries"),
+    (["run", "paper-sim1", "--set", "simulation.solver=euler"], "simulation.solver: Input should be"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD, ids=[m for _, m in BAD])
+def test_bad_input_is_one_line_exit_2(args, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "MALFORMED").write_text("name = [unclosed\n")
+    res = CliRunner().invoke(main, args)
+    assert res.exit_code == 2, res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1, res.output
+    assert lines[0].startswith("flexjoint: error: ") and message in lines[0], lines[0]
+    assert "Traceback" not in res.output
+
+
+def test_missing_argument_is_a_usage_error():
+    res = CliRunner().invoke(main, ["run"])
+    assert res.exit_code == 2 and "Missing argument" in res.output
+
+
+def test_divergence_exits_3_and_keeps_partial_results(tmp_path):
+    out = tmp_path / "div"
+    res = _run(["run", "paper-sim2", "--out", str(out), "--set", "simulation.t_final=1", "--no-figures"])
+    assert res.exit_code == 3
+    assert "diverged at t=" in res.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"].startswith("diverged at t=") and 0 < metrics["t_final"] < 1
+    rows = (out / "timeseries.csv").read_text().splitlines()
+    assert len(rows) > 10
+
+
+def test_console_script_reports_errors_without_traceback(tmp_path):
+    """The installed entry point, end to end in a subprocess."""
+    proc = subprocess.run([sys.executable, "-m", "flexjoint.cli", "run", "paper-sim1", "--set", "drive.K=0"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "flexjoint: error: drive.K: Input should be greater than 0 (got 0)"
+    assert proc.stdout == ""

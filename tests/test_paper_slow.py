@@ -1,0 +1,53 @@
+"""Slow checks on the full paper scenarios: each default dt is converged (halving it changes
+MISE by under 1%), and ``flexjoint reproduce`` writes its report."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from flexjoint import load_scenario, simulate
+from flexjoint.cli import main
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.mark.parametrize("name", ["paper-sim1", "paper-sim1-nocomp", "paper-sim2-stiff"])
+def test_default_dt_is_converged(name):
+    sc = load_scenario(name)
+    coarse = simulate(sc)
+    fine = simulate(load_scenario(name, {"simulation.dt": sc.simulation.dt / 2}))
+    assert coarse.status == fine.status == "ok"
+    change = abs(coarse.metrics["mise"] - fine.metrics["mise"]) / fine.metrics["mise"]
+    assert change < 0.01, f"{name}: halving dt changed MISE by {100 * change:.3g}%"
+    recorded = sc.provenance["dt_study"]
+    i = recorded["dt"].index(sc.simulation.dt)
+    assert recorded["MISE"][i] == pytest.approx(coarse.metrics["mise"], rel=1e-3)
+
+
+def test_paper_sim2_diverges_at_dt_and_half_dt():
+    """The literal Simulation 2 on the default drives has no converged MISE: it loses tracking
+    at every step tried (its provenance says so); check the outcome is the same at dt and dt/2."""
+    sc = load_scenario("paper-sim2", {"simulation.t_final": 2.0})
+    for dt in (sc.simulation.dt, sc.simulation.dt / 2):
+        res = simulate(load_scenario("paper-sim2", {"simulation.t_final": 2.0, "simulation.dt": dt}))
+        assert res.status.startswith("diverged at t=")
+    assert "diverges at every step" in sc.provenance["dt_study"]["summary"]
+
+
+def test_reproduce_writes_report(tmp_path):
+    out = tmp_path / "repro"
+    res = CliRunner().invoke(main, ["reproduce", "--out", str(out)], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    report = (out / "REPORT.md").read_text()
+    for name in ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff"):
+        assert f"| `{name}` |" in report
+        assert json.loads((out / name / "metrics.json").read_text())["status"]
+    assert "1.057e-05" in report and "2.220e-05" in report
+    assert "Every assumed value" in report and "## Conclusion" in report
+    if json.loads((out / "paper-sim2" / "metrics.json").read_text())["status"] != "ok":
+        assert "diverged at t=" in report
+    for fig in ("fig3_reference", "fig4_error_sim1", "fig5_torque_sim1", "fig6_fhat_joint2_sim1",
+                "fig7_error_sim2", "fig8_torque_sim2", "fig9_weights_joint2_sim2", "drift_sim1"):
+        assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000
+        assert f"figures/{fig}.png" in report

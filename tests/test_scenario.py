@@ -1,0 +1,123 @@
+"""Scenario files: loading, provenance, dotted-key overrides, validation, round trip."""
+
+import numpy as np
+import pytest
+
+import flexjoint
+from flexjoint.errors import InputError
+from flexjoint.scenario import build, dump_scenario, list_scenarios, load_scenario
+
+PAPER = ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff")
+
+
+def test_builtin_scenarios_listed_with_provenance():
+    names = list_scenarios()
+    for name in PAPER:
+        assert name in names and names[name]
+        sc = load_scenario(name)
+        assert sc.provenance["source"] and sc.provenance["assumed"]
+        study = sc.provenance["dt_study"]  # each paper scenario records its dt convergence study
+        assert study["chosen_dt"] == sc.simulation.dt and study["summary"] and study["command"]
+        assert len(study["dt"]) == len(study["status"]) >= 4
+
+
+def test_paper_scenarios_are_what_they_say():
+    s1, s1n, s2, s2s = (load_scenario(n) for n in PAPER)
+    assert s1.controller.kind == "fl+compensator" and s1.controller.gamma == [100.0, 10.0, 10.0]
+    assert s1n.controller.kind == "fl"
+    assert s2.controller.kind == "dafc+compensator" and s2.controller.alpha == 5000 and s2.controller.gamma == 5000
+    assert (s2s.drive.r, s2s.drive.J, s2s.drive.B, s2s.drive.K) == (0.01, 2e-3, 1e-3, 1e6)
+    assert (s1.drive.r, s1.drive.J, s1.drive.B, s1.drive.K) == (0.04, 2e-4, 1e-3, 1.5e4)
+    arm, ctrl, ref = build(s1)
+    assert arm.n == 3 and ctrl.state_size == 27
+    np.testing.assert_allclose(ref(10.0).q, 3 * np.pi / 800 * 100 - np.pi / 8000 * 1000)
+
+
+@pytest.mark.parametrize("key,value,check", [
+    ("drive.K", 1e5, lambda a, c: np.all(a.drive.K == 1e5)),
+    ("drive.J", "3e-4", lambda a, c: np.all(a.drive.J == 3e-4)),
+    ("drive.B", [0.0, 1e-3, 2e-3], lambda a, c: a.drive.B.tolist() == [0.0, 1e-3, 2e-3]),
+    ("drive.r", 0.05, lambda a, c: np.all(a.drive.r == 0.05)),
+    ("controller.gamma", "[1, 2, 3]", lambda a, c: c.parts[1].gamma.tolist() == [1, 2, 3]),
+    ("arm.links.2.mass", 20.0, lambda a, c: a.rigid.links[1].mass == 20.0),
+])
+def test_overrides_take_effect(key, value, check):
+    arm, ctrl, _ = build(load_scenario("paper-sim1", {key: value}))
+    assert check(arm, ctrl)
+
+
+def test_alpha_dt_and_horizon_overrides():
+    sc = load_scenario("paper-sim2", {"controller.alpha": 100.0, "simulation.dt": 1e-4, "simulation.t_final": 2.0})
+    _, ctrl, _ = build(sc)
+    assert np.all(ctrl.parts[0].alpha == 100.0)
+    assert sc.simulation.dt == 1e-4 and sc.simulation.t_final == 2.0
+
+
+def test_resolved_scenario_round_trips(tmp_path):
+    sc = load_scenario("paper-sim1", {"drive.K": 2e4})
+    path = tmp_path / "resolved.toml"
+    path.write_text(dump_scenario(sc))
+    again = load_scenario(path)
+    assert dump_scenario(again) == dump_scenario(sc)  # (provenance holds NaN, so compare the text)
+    assert again.arm.links[0].mass == 19.0  # links resolved from the preset
+
+
+@pytest.mark.parametrize("overrides,field", [
+    ({"drive.Q": 1}, "drive.Q"),
+    ({"foo": 1}, "foo"),
+    ({"simulation.dt": "abc"}, "simulation.dt"),
+    ({"drive.K": -1.0}, "drive.K"),
+    ({"drive.J": 0.0}, "drive.J"),
+    ({"simulation.dt": 0.0}, "simulation.dt"),
+    ({"arm.links.1.mass": -3.0}, "arm.links.1.mass"),
+    ({"arm.links.3.inertia": [0.07, -0.92, 0.93]}, "arm.links.3.inertia"),
+    ({"arm.links.9.mass": 1.0}, "arm.links"),
+    ({"drive.K": [1e4, 2e4]}, "drive.K"),
+    ({"controller.kind": "pid"}, "controller.kind"),
+    ({"controller.Q": [[1, 0], [0, -1]]}, "controller.Q"),
+])
+def test_bad_values_name_the_field(overrides, field):
+    with pytest.raises(InputError) as info:
+        load_scenario("paper-sim1", overrides)
+    assert str(info.value).startswith(field), str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_key_lists_valid_ones():
+    with pytest.raises(InputError, match="valid keys in drive: r, J, B, K"):
+        load_scenario("paper-sim1", {"drive.stiffness": 1e4})
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(InputError, match="unknown scenario 'nope'"):
+        load_scenario("nope")
+    with pytest.raises(InputError, match="not found"):
+        load_scenario(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[drive\nK = 1\n")
+    with pytest.raises(InputError, match="not valid TOML"):
+        load_scenario(bad)
+
+
+def test_custom_arm_from_file(tmp_path):
+    path = tmp_path / "two.toml"
+    path.write_text("""
+name = "two-link"
+[arm]
+preset = "planar-two-link"
+[drive]
+r = 0.1
+J = 1e-4
+B = 0.0
+K = 1e4
+[reference]
+q1 = [0.5, 0.2]
+duration = 1.0
+[controller]
+kind = "fl"
+[simulation]
+dt = 5e-4
+t_final = 0.2
+""")
+    res = flexjoint.simulate(load_scenario(path))
+    assert res.status == "ok" and res.q.shape[1] == 2

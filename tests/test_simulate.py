@@ -1,0 +1,110 @@
+"""The closed-loop simulator: RK4 order, solvers, sampled control, divergence, the dt bound."""
+
+import numpy as np
+import pytest
+
+from flexjoint import presets
+from flexjoint.control import DecentralizedAdaptiveFuzzy, FeedbackLinearization, FlexibilityCompensator
+from flexjoint.errors import InputError
+from flexjoint.fuzzy import FuzzyBasis
+from flexjoint.kernels import mass_and_bias as fast_terms
+from flexjoint.plant import rest_state
+from flexjoint.reference import paper_reference
+from flexjoint.simulate import RK4, Adaptive, rk4_step_bound, simulate_closed_loop
+
+ARM = presets.paper_arm()
+REF = paper_reference()
+
+
+def _fl():
+    return FeedbackLinearization(ARM, 200, 5, fast_terms)
+
+
+def _x0():
+    x0 = rest_state(ARM, np.zeros(3), preload=True)
+    x0[3:6] = 0.05  # a non-zero initial link rate excites the joint modes
+    return x0
+
+
+def test_rk4_converges_with_order_four():
+    t_final = 0.16
+    reference = simulate_closed_loop(ARM, _fl(), REF, t_final, RK4(3.125e-5), x0=_x0()).x[-1]
+    dts = np.array([1e-3, 5e-4, 2.5e-4])
+    errors = [np.abs(simulate_closed_loop(ARM, _fl(), REF, t_final, RK4(dt), x0=_x0()).x[-1] - reference).max()
+              for dt in dts]
+    slope = np.polyfit(np.log(dts), np.log(errors), 1)[0]
+    assert 3.7 < slope < 4.4, (errors, slope)
+
+
+def test_result_arrays_are_time_first_with_metadata():
+    comp = FlexibilityCompensator(ARM.drive.r, [100, 10, 10], fuzzy=FuzzyBasis(engine="fast"))
+    res = simulate_closed_loop(ARM, _fl() + comp, REF, 0.05, RK4(5e-4), output_dt=1e-3)
+    assert res.t.shape == (51,) and res.q.shape == (51, 3) and res.tau.shape == (51, 3)
+    assert res.z.shape == (51, 27) and res.weights["f_hat"].shape == (51, 3, 9)
+    np.testing.assert_allclose(res.t[1] - res.t[0], 1e-3)
+    assert res.status == "ok"
+    for key in ("solver", "dt", "steps", "wall_time"):
+        assert key in res.meta
+    assert res.meta["solver"] == "rk4" and res.meta["dt"] == 5e-4 and res.meta["steps"] == 100
+    np.testing.assert_allclose(res.q_ref[-1], REF(0.05).q)
+
+
+def test_adaptive_solver_agrees_with_rk4():
+    rk = simulate_closed_loop(ARM, _fl(), REF, 0.1, RK4(1e-4), x0=_x0(), output_dt=1e-2)
+    ad = simulate_closed_loop(ARM, _fl(), REF, 0.1, Adaptive("DOP853", rtol=1e-10, atol=1e-12), x0=_x0(), output_dt=1e-2)
+    assert ad.meta["rtol"] == 1e-10 and ad.meta["solver"] == "scipy-DOP853"
+    np.testing.assert_allclose(ad.t, rk.t)
+    np.testing.assert_allclose(ad.x, rk.x, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(ad.tau, rk.tau, rtol=1e-5, atol=1e-5)
+
+
+def test_sampled_control_holds_torque_between_samples():
+    res = simulate_closed_loop(ARM, _fl(), REF, 0.02, RK4(2.5e-4), x0=_x0(), control_rate=1000.0)
+    tau = res.tau
+    # four steps per 1 ms sample: torque constant within each sample, changing between samples
+    for k in range(0, 76, 4):
+        np.testing.assert_array_equal(tau[k], tau[k + 3])
+    assert not np.allclose(tau[0], tau[4])
+    assert res.meta["control"] == "zoh@1000Hz"
+    cont = simulate_closed_loop(ARM, _fl(), REF, 0.02, RK4(2.5e-4), x0=_x0())
+    assert not np.allclose(cont.tau[1], cont.tau[0])
+
+
+def test_sampled_control_period_must_fit_dt():
+    with pytest.raises(InputError, match="control_rate"):
+        simulate_closed_loop(ARM, _fl(), REF, 0.03, RK4(3e-4), control_rate=1000.0)
+
+
+def test_step_above_stability_bound_is_refused_with_the_bound():
+    bound, omega = rk4_step_bound(ARM, np.zeros(3))
+    assert 300 < omega < 500  # ~379 rad/s on the default drive
+    with pytest.raises(InputError) as info:
+        simulate_closed_loop(ARM, _fl(), REF, 1.0, RK4(1.5 * bound))
+    msg = str(info.value)
+    assert msg.startswith("simulation.dt") and f"{bound:.3g}" in msg and "\n" not in msg
+
+
+def test_divergence_stops_with_status_and_keeps_partial_results():
+    ctrl = DecentralizedAdaptiveFuzzy([5000] * 3, fuzzy=FuzzyBasis(engine="fast")) + \
+        FlexibilityCompensator(ARM.drive.r, 5000, fuzzy=FuzzyBasis(engine="fast"))
+    res = simulate_closed_loop(ARM, ctrl, REF, 2.0, RK4(2.5e-4), output_dt=1e-3)
+    assert res.status.startswith("diverged at t=")
+    t_div = float(res.status.split("t=")[1].split(" ")[0])
+    assert 0 < t_div < 2.0 and res.t[-1] <= t_div
+    assert res.t.size > 10 and np.all(np.isfinite(res.x))
+    assert res.metrics["status"] == res.status and res.metrics["t_final"] == res.t[-1]
+
+
+def test_bad_horizon_and_step():
+    with pytest.raises(InputError, match="simulation.dt"):
+        RK4(0.0)
+    with pytest.raises(InputError, match="t_final"):
+        simulate_closed_loop(ARM, _fl(), REF, -1.0, RK4(1e-4))
+    with pytest.raises(InputError, match="divide"):
+        simulate_closed_loop(ARM, _fl(), REF, 0.01, RK4(3e-4))
+
+
+def test_reference_and_fast_engines_agree_over_short_horizon():
+    a = simulate_closed_loop(ARM, FeedbackLinearization(ARM, 200, 5), REF, 0.05, RK4(5e-4), x0=_x0(), engine="reference")
+    b = simulate_closed_loop(ARM, _fl(), REF, 0.05, RK4(5e-4), x0=_x0(), engine="fast")
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
