@@ -83,6 +83,22 @@ def test_bad_values_name_the_field(overrides, field):
     assert "\n" not in str(info.value)
 
 
+def test_values_the_run_would_ignore_are_refused():
+    with pytest.raises(InputError, match="controller.alpha: is used only by the dafc part"):
+        load_scenario("paper-sim1", {"controller.alpha": 10.0})
+    with pytest.raises(InputError, match="simulation.rtol: applies only to adaptive solvers"):
+        load_scenario("paper-sim1", {"simulation.rtol": 1e-6})
+    with pytest.raises(InputError, match="controller.gamma: is used only by the compensator"):
+        load_scenario("paper-sim1-nocomp", {"controller.gamma": 5.0})
+
+
+def test_switching_kind_drops_keys_only_the_old_kind_used():
+    sc = load_scenario("paper-sim2", {"controller.kind": "dafc"})
+    assert "gamma =" not in dump_scenario(sc).split("[controller]")[1]
+    sc = load_scenario("paper-sim1", {"simulation.solver": "DOP853", "simulation.rtol": 1e-7})
+    assert sc.simulation.rtol == 1e-7
+
+
 def test_unknown_key_lists_valid_ones():
     with pytest.raises(InputError, match="valid keys in drive: r, J, B, K"):
         load_scenario("paper-sim1", {"drive.stiffness": 1e4})

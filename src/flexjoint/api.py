@@ -34,7 +34,8 @@ def simulate(scenario: Scenario | str) -> SimulationResult:
     q0 = reference(0.0).q if init.q is None else np.asarray(init.q, dtype=float)
     x0 = rest_state(arm, q0, preload=init.preload)
     sim = scenario.simulation
-    output_dt = sim.output_dt if sim.solver == "rk4" or sim.output_dt else None
+    # adaptive solvers choose their own steps; they report every output_dt, or else every dt
+    output_dt = sim.output_dt if sim.solver == "rk4" else (sim.output_dt or sim.dt)
     result = simulate_closed_loop(arm, controller, reference, sim.t_final, solver_for(scenario), x0=x0,
                                   control_rate=sim.control_rate, output_dt=output_dt, max_state=sim.max_state,
                                   engine=sim.engine)

@@ -38,18 +38,12 @@ def dt_study(scenario: Scenario | str, dts: list[float]) -> list[StudyRow]:
 
 def load_scenario_like(base: Scenario, overrides: dict) -> Scenario:
     """A copy of ``base`` with dotted-key overrides, validated like a loaded scenario."""
-    from .scenario import Scenario as _S, _apply, _format_error, build
-    from pydantic import ValidationError
+    import tomllib
 
-    raw = base.model_dump()
-    for k, v in overrides.items():
-        _apply(raw, k, v)
-    try:
-        sc = _S.model_validate(raw)
-    except ValidationError as exc:
-        raise _format_error(exc) from None
-    build(sc)
-    return sc
+    from .scenario import dump_scenario, validate_raw
+
+    raw = tomllib.loads(dump_scenario(base))
+    return validate_raw(raw, overrides)
 
 
 def format_study(rows: list[StudyRow]) -> str:

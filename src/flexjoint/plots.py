@@ -3,13 +3,9 @@
 
 from __future__ import annotations
 
-import matplotlib
+import matplotlib.pyplot as plt
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .fuzzy import RULES  # noqa: E402
+from .fuzzy import RULES
 
 
 def _axes(ax):
@@ -36,29 +32,27 @@ def plot_reference(result, ax=None):
     return ax
 
 
-def plot_errors(result, ax=None, title: str | None = None):
-    """Tracking errors e = q_ref - q per joint (the paper's Fig. 4 and 7)."""
+def _plot_joints(result, values, ax, ylabel: str, title: str, label: str):
     ax = _axes(ax)
     for j in range(result.n):
-        ax.plot(result.t, result.e[:, j], lw=1, label=f"e{j + 1}")
-    ax.set(xlabel="time (s)", ylabel="e (rad)", title=title or "Tracking error")
-    ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+        ax.plot(result.t, values[:, j], lw=1, label=f"{label}{j + 1}")
+    ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     _mark_divergence(ax, result)
+    return ax
+
+
+def plot_errors(result, ax=None, title: str | None = None):
+    """Tracking errors e = q_ref - q per joint (the paper's Fig. 4 and 7)."""
+    ax = _plot_joints(result, result.e, ax, "e (rad)", title or "Tracking error", "e")
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
     return ax
 
 
 def plot_torques(result, ax=None, title: str | None = None):
     """Motor torques tau_m per joint (the paper's Fig. 5 and 8)."""
-    ax = _axes(ax)
-    for j in range(result.n):
-        ax.plot(result.t, result.tau[:, j], lw=1, label=f"motor {j + 1}")
-    ax.set(xlabel="time (s)", ylabel="tau_m (N m)", title=title or "Motor torque")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    _mark_divergence(ax, result)
-    return ax
+    return _plot_joints(result, result.tau, ax, "tau_m (N m)", title or "Motor torque", "motor ")
 
 
 def plot_weights(result, key: str, joint: int, ax=None, title: str | None = None):

@@ -26,6 +26,14 @@ PerJointNonNeg = NonNegFloat | list[NonNegFloat]
 Weights = float | list[float] | list[list[float]]
 
 CONTROLLER_PARTS = ("fl", "dafc", "compensator")
+#: Which controller parts each controller key configures (a key no chosen part uses is an error).
+CONTROLLER_KEY_PARTS = {
+    "kp": {"fl"}, "kd": {"fl"}, "alpha": {"dafc"}, "y0": {"dafc"}, "dafc_scale": {"dafc"},
+    "gamma": {"compensator"}, "f0": {"compensator"}, "compensator_scale": {"compensator"},
+    "k1": {"dafc", "compensator"}, "k2": {"dafc", "compensator"}, "Q": {"dafc", "compensator"},
+    "sigma": {"dafc", "compensator"},
+}
+ADAPTIVE_ONLY = ("rtol", "atol", "max_step")
 
 
 class _Strict(BaseModel):
@@ -128,7 +136,7 @@ def scenario_dir():
 def list_scenarios() -> dict[str, str]:
     """Built-in scenario names and their descriptions."""
     out = {}
-    for f in sorted(scenario_dir().iterdir(), key=lambda p: p.name):
+    for f in sorted(scenario_dir().iterdir(), key=lambda p: p.name.removesuffix(".toml")):
         if f.name.endswith(".toml"):
             out[f.name[:-5]] = tomllib.loads(f.read_text()).get("description", "")
     return out
@@ -244,25 +252,73 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     Scenario
         Validated and resolved (the arm's links are filled in from its preset).
     """
-    raw, origin = _read(name_or_path)
-    raw = copy.deepcopy(raw)
+    raw, _ = _read(name_or_path)
     raw.setdefault("name", Path(str(name_or_path)).stem)
-    for key, value in (overrides or {}).items():
+    return validate_raw(raw, overrides)
+
+
+def validate_raw(raw: dict, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Apply overrides to a raw scenario dictionary, validate it and check every value is used."""
+    raw = copy.deepcopy(raw)
+    overrides = overrides or {}
+    before = _unused_for(raw.get("controller", {}).get("kind", ""), raw.get("simulation", {}).get("solver", "rk4"))
+    for key, value in overrides.items():
         _apply(raw, key, parse_value(value) if isinstance(value, str) else value)
     _expand_arm(raw)
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as exc:
         raise _format_error(exc) from None
+    _check_used(scenario, set(overrides), before)
     build(scenario)  # model-level checks (inertia definiteness, per-joint sizes, dt bound later)
     return scenario
 
 
+def _controller_parts(scenario: Scenario) -> list[str]:
+    return [p.strip() for p in scenario.controller.kind.split("+")]
+
+
+def _unused_for(kind: str, solver: str) -> set[str]:
+    parts = {p.strip() for p in str(kind).split("+")}
+    out = {f"controller.{k}" for k, users in CONTROLLER_KEY_PARTS.items() if not users & parts}
+    if solver == "rk4":
+        out |= {f"simulation.{k}" for k in ADAPTIVE_ONLY}
+    return out
+
+
+def unused_keys(scenario: Scenario) -> list[str]:
+    """Dotted keys that the scenario's controller kind or solver does not use."""
+    return sorted(_unused_for(scenario.controller.kind, scenario.simulation.solver))
+
+
+def _check_used(scenario: Scenario, overridden: set[str], unused_before: set[str]) -> None:
+    """Refuse values the run would ignore (nothing a user asks for is silently dropped).
+
+    A key the file sets is refused if its own controller kind or solver never uses it, or if an
+    override sets it; a key that only an override of ``controller.kind`` or
+    ``simulation.solver`` made unused is dropped (the resolved scenario no longer lists it).
+    """
+    given = {f"controller.{k}" for k in scenario.controller.model_fields_set}
+    given |= {f"simulation.{k}" for k in scenario.simulation.model_fields_set}
+    for key in unused_keys(scenario):
+        if key in overridden or (key in given and key in unused_before):
+            section, name = key.split(".")
+            if section == "controller":
+                users = " or ".join(sorted(CONTROLLER_KEY_PARTS[name]))
+                raise InputError(key, f"is used only by the {users} part, and controller.kind is "
+                                      f"{scenario.controller.kind!r}; remove it or add that part")
+            raise InputError(key, "applies only to adaptive solvers (simulation.solver = \"DOP853\", \"RK45\", "
+                                  "\"Radau\", ...); rk4 uses simulation.dt")
+
+
 def dump_scenario(scenario: Scenario) -> str:
-    """The resolved scenario as TOML text."""
+    """The resolved scenario as TOML text: every value the run uses, defaults included."""
     import tomli_w
 
     data = scenario.model_dump(exclude_none=True)
+    for key in unused_keys(scenario):
+        section, name = key.split(".")
+        data[section].pop(name, None)
     return tomli_w.dumps(data)
 
 
@@ -301,7 +357,7 @@ def build(scenario: Scenario):
     arm = FlexibleArm(rigid, Drive(r=d.r, J=d.J, B=d.B, K=d.K, n=rigid.n))
     n = rigid.n
     c = scenario.controller
-    parts = [p.strip() for p in c.kind.split("+")]
+    parts = _controller_parts(scenario)
     unknown = [p for p in parts if p not in CONTROLLER_PARTS]
     if unknown or not parts or len(set(parts)) != len(parts):
         raise InputError("controller.kind", f"{c.kind!r} is not valid; join distinct parts from "

@@ -154,6 +154,7 @@ def simulate_closed_loop(
             out = _run_adaptive(solver, t_final, s0, rhs, output_dt, nx, max_state, meta)
     meta["wall_time"] = time.perf_counter() - start
     t, s, tau, status = out
+    meta["status"] = status
     refs = [reference(ti) for ti in t]
     q_ref = np.array([r.q for r in refs]).reshape(len(t), n)
     dq_ref = np.array([r.dq for r in refs]).reshape(len(t), n)
@@ -205,25 +206,21 @@ def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt,
     k_out = 0
     half = 0.5 * dt
     u_held = dz_held = None
+
+    def held_rhs(tt, ss):  # sampled control: u and dz frozen over the sample period
+        return np.concatenate((plant(tt, ss, u_held), dz_held)), u_held
+
+    step_fn = rhs if hold is None else held_rhs
     for k in range(steps + 1):
         t = k * dt
-        if hold is None:
-            k1, u = rhs(t, s)
-        else:
-            if k % hold == 0:
-                u_held, dz_held = control(t, s)
-            u = u_held
-
-            def f(tt, ss_, _u=u_held, _dz=dz_held):
-                return np.concatenate((plant(tt, ss_, _u), _dz)), _u
-
-            k1 = f(t, s)[0]
+        if hold is not None and k % hold == 0:
+            u_held, dz_held = control(t, s)
+        k1, u = step_fn(t, s)
         if k % every == 0:
             ts[k_out], ss[k_out], us[k_out] = t, s, u
             k_out += 1
         if k == steps:
             break
-        step_fn = rhs if hold is None else f
         k2 = step_fn(t + half, s + half * k1)[0]
         k3 = step_fn(t + half, s + half * k2)[0]
         k4 = step_fn(t + dt, s + dt * k3)[0]

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fuzzy import FuzzyBasis
+from .adaptive_fuzzy import adaptive_fuzzy_law
 from .base import Composable, Measurement, RefSample
 from .lyapunov import lyapunov_p
 
@@ -82,12 +83,8 @@ class FlexibilityCompensator(Composable):
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
         delta = y.theta - y.q / self.r
         ddelta = y.dtheta - y.dq / self.r
-        psi = self.fuzzy(delta, ddelta)
-        f_hat = z.reshape(self.n, 9)
-        u = np.einsum("jl,jl->j", f_hat, psi)
-        xp2 = delta * self.p[0, 1] + ddelta * self.p[1, 1]
-        df = -(self.gamma * xp2)[:, None] * psi
-        return u, df.reshape(-1)
+        u, update = adaptive_fuzzy_law(z, delta, ddelta, self.fuzzy, self.p, self.gamma)
+        return u, -update
 
     def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
         return {"f_hat": z.reshape(z.shape[:-1] + (self.n, 9))}

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..fuzzy import FuzzyBasis
+from .adaptive_fuzzy import adaptive_fuzzy_law
 from .base import Composable, Measurement, RefSample
 from .compensator import _initial_weights, _per_joint
 from .lyapunov import lyapunov_p
@@ -66,14 +67,7 @@ class DecentralizedAdaptiveFuzzy(Composable):
         return self.y0.reshape(-1).copy()
 
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
-        e = ref.q - y.q
-        de = ref.dq - y.dq
-        psi = self.fuzzy(e, de)
-        y_hat = z.reshape(self.n, 9)
-        u = np.einsum("jl,jl->j", y_hat, psi)
-        ep2 = e * self.p[0, 1] + de * self.p[1, 1]
-        dy = (self.alpha * ep2)[:, None] * psi
-        return u, dy.reshape(-1)
+        return adaptive_fuzzy_law(z, ref.q - y.q, ref.dq - y.dq, self.fuzzy, self.p, self.alpha)
 
     def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
         return {"y_hat": z.reshape(z.shape[:-1] + (self.n, 9))}
