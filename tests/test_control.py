@@ -4,8 +4,16 @@ import numpy as np
 import pytest
 
 from flexjoint import dynamics, presets
-from flexjoint.control import (DecentralizedAdaptiveFuzzy, FeedbackLinearization, FlexibilityCompensator,
-                               Measurement, RefSample, Sum, error_dynamics_matrix, lyapunov_p)
+from flexjoint.control import (
+    DecentralizedAdaptiveFuzzy,
+    FeedbackLinearization,
+    FlexibilityCompensator,
+    Measurement,
+    RefSample,
+    Sum,
+    error_dynamics_matrix,
+    lyapunov_p,
+)
 from flexjoint.fuzzy import FuzzyBasis, basis
 from flexjoint.kernels import mass_and_bias as fast_terms
 

@@ -20,10 +20,10 @@ import inspect
 import numpy as np
 import pinocchio as pin  # CI installs `pin` (the [test] extra); no silent skip
 import pytest
+from pinocchio_oracle import to_pinocchio
 
 from flexjoint import dynamics, kernels, presets
 from flexjoint.model import FlexibleArm, RigidArm
-from pinocchio_oracle import to_pinocchio
 
 N_STATES = 20
 RTOL_ORACLE = 1e-9

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 import flexjoint
+from flexjoint.build import build
 from flexjoint.errors import InputError
-from flexjoint.scenario import build, dump_scenario, list_scenarios, load_scenario
+from flexjoint.scenario import dump_scenario, list_scenarios, load_scenario
 
 PAPER = ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff")
 
@@ -137,3 +138,25 @@ t_final = 0.2
 """)
     res = flexjoint.simulate(load_scenario(path))
     assert res.status == "ok" and res.q.shape[1] == 2
+
+
+def test_scenario_solver_options_reach_the_run():
+    zoh = flexjoint.simulate(load_scenario("paper-sim1", {"simulation.t_final": 0.02, "simulation.control_rate": 1000.0}))
+    assert zoh.meta["control"] == "zoh@1000Hz" and zoh.status == "ok"
+    ad = flexjoint.simulate(load_scenario("paper-sim1-nocomp", {
+        "simulation.t_final": 0.02, "simulation.solver": "DOP853", "simulation.rtol": 1e-7, "simulation.atol": 1e-9}))
+    assert ad.meta["solver"] == "scipy-DOP853" and ad.meta["rtol"] == 1e-7 and ad.status == "ok"
+    np.testing.assert_allclose(np.diff(ad.t), 1e-3)  # reported every output_dt
+    ref = flexjoint.simulate(load_scenario("paper-sim1-nocomp", {"simulation.t_final": 0.02, "simulation.engine": "reference"}))
+    fast = flexjoint.simulate(load_scenario("paper-sim1-nocomp", {"simulation.t_final": 0.02}))
+    assert ref.meta["engine"] == "reference" and fast.meta["engine"] == "fast"
+    np.testing.assert_allclose(ref.x, fast.x, rtol=1e-9, atol=1e-12)
+
+
+def test_preload_and_initial_angles():
+    sc = load_scenario("paper-sim1-nocomp", {"simulation.t_final": 0.01, "initial.preload": True,
+                                             "initial.q": [0.0, 0.1, -0.1]})
+    res = flexjoint.simulate(sc)
+    np.testing.assert_allclose(res.q[0], [0.0, 0.1, -0.1])
+    with pytest.raises(InputError, match="initial.q"):
+        load_scenario("paper-sim1", {"initial.q": [0.0, 0.1]})

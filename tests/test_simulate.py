@@ -4,7 +4,11 @@ import numpy as np
 import pytest
 
 from flexjoint import presets
-from flexjoint.control import DecentralizedAdaptiveFuzzy, FeedbackLinearization, FlexibilityCompensator
+from flexjoint.control import (
+    DecentralizedAdaptiveFuzzy,
+    FeedbackLinearization,
+    FlexibilityCompensator,
+)
 from flexjoint.errors import InputError
 from flexjoint.fuzzy import FuzzyBasis
 from flexjoint.kernels import mass_and_bias as fast_terms

@@ -11,6 +11,7 @@ The public surface:
 
 from . import control, dynamics, fuzzy, metrics, plant, presets
 from .api import simulate
+from .build import build
 from .errors import FlexjointError, InputError
 from .model import Drive, FlexibleArm, Link, RigidArm
 from .reference import Cubic
@@ -23,5 +24,5 @@ __version__ = "0.1.0"
 __all__ = [
     "control", "dynamics", "fuzzy", "metrics", "plant", "presets", "simulate", "simulate_closed_loop",
     "load_scenario", "list_scenarios", "Scenario", "SimulationResult", "RK4", "Adaptive", "Link",
-    "RigidArm", "Drive", "FlexibleArm", "Cubic", "FlexjointError", "InputError",
+    "RigidArm", "Drive", "FlexibleArm", "Cubic", "FlexjointError", "InputError", "build",
 ]

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .build import build
 from .plant import rest_state
 from .results import SimulationResult
-from .scenario import Scenario, build, load_scenario
+from .scenario import Scenario, load_scenario
 from .simulate import RK4, Adaptive, simulate_closed_loop
 
 

@@ -1,7 +1,8 @@
 """Scenarios: TOML files with provenance, validated, overridable with dotted keys.
 
 ``load_scenario("paper-sim1", overrides={"drive.K": 1e5})`` returns an immutable
-:class:`Scenario`; :func:`build` turns it into the plant, controller and reference objects.
+:class:`Scenario`; :func:`flexjoint.build.build` turns it into the plant, controller and
+reference objects.
 Unknown keys are errors. Every error is an :class:`~flexjoint.errors.InputError` whose one-line
 message names the field and what would be valid.
 """
@@ -270,7 +271,9 @@ def validate_raw(raw: dict, overrides: dict[str, Any] | None = None) -> Scenario
     except ValidationError as exc:
         raise _format_error(exc) from None
     _check_used(scenario, set(overrides), before)
-    build(scenario)  # model-level checks (inertia definiteness, per-joint sizes, dt bound later)
+    from .build import build
+
+    build(scenario)  # model-level checks: inertia definiteness, per-joint sizes
     return scenario
 
 
@@ -338,54 +341,3 @@ def _preset_arm(preset: str | None):
     if preset not in table:
         raise InputError("arm.preset", f"unknown preset {preset!r}; choose one of {', '.join(table)}")
     return table[preset]()
-
-
-def build(scenario: Scenario):
-    """Turn a scenario into ``(arm, controller, reference)`` objects."""
-    from .control import DecentralizedAdaptiveFuzzy, FeedbackLinearization, FlexibilityCompensator, Sum
-    from .fuzzy import FuzzyBasis
-    from .model import Drive, FlexibleArm, Link, RigidArm
-    from .reference import Cubic
-
-    spec = scenario.arm
-    links = tuple(
-        Link(d=ls.d, a=ls.a, alpha=ls.alpha, mass=ls.mass, com=ls.com, inertia=ls.inertia, offset=ls.offset,
-             name=f"arm.links.{i + 1}")
-        for i, ls in enumerate(spec.links or ()))
-    rigid = RigidArm(links=links, gravity=spec.gravity, name=spec.preset or "custom")
-    d = scenario.drive
-    arm = FlexibleArm(rigid, Drive(r=d.r, J=d.J, B=d.B, K=d.K, n=rigid.n))
-    n = rigid.n
-    c = scenario.controller
-    parts = _controller_parts(scenario)
-    unknown = [p for p in parts if p not in CONTROLLER_PARTS]
-    if unknown or not parts or len(set(parts)) != len(parts):
-        raise InputError("controller.kind", f"{c.kind!r} is not valid; join distinct parts from "
-                         f"{', '.join(CONTROLLER_PARTS)} with '+', e.g. \"fl+compensator\"")
-    q_lyap = np.array(c.Q, dtype=float)
-    engine = scenario.simulation.engine
-    if engine == "fast":
-        from .kernels import mass_and_bias as terms
-    else:
-        from .dynamics import mass_and_bias as terms
-    built = []
-    for part in parts:
-        if part == "fl":
-            built.append(FeedbackLinearization(arm, c.kp, c.kd, terms))
-        elif part == "dafc":
-            built.append(DecentralizedAdaptiveFuzzy(
-                c.alpha, c.k1, c.k2, q_lyap, FuzzyBasis(c.dafc_scale.x, c.dafc_scale.dx, c.sigma, engine), c.y0, n_joints=n))
-        else:
-            built.append(FlexibilityCompensator(
-                arm.drive.r, c.gamma, c.k1, c.k2, q_lyap,
-                FuzzyBasis(c.compensator_scale.x, c.compensator_scale.dx, c.sigma, engine), c.f0))
-    controller = built[0] if len(built) == 1 else Sum(tuple(built))
-    r = scenario.reference
-    q0 = np.broadcast_to(np.asarray(r.q0, dtype=float), (n,))
-    q1 = np.broadcast_to(np.asarray(r.q1, dtype=float), (n,))
-    if np.size(r.q0) not in (1, n) or np.size(r.q1) not in (1, n):
-        raise InputError("reference.q0/q1", f"need 1 or {n} values")
-    reference = Cubic(q0, q1, r.duration)
-    if scenario.initial.q is not None and len(scenario.initial.q) != n:
-        raise InputError("initial.q", f"needs {n} values, got {len(scenario.initial.q)}")
-    return arm, controller, reference
