@@ -73,6 +73,15 @@ def test_bad_input_is_one_line_exit_2(args, message, tmp_path, monkeypatch):
     assert "Traceback" not in res.output
 
 
+def test_unwritable_output_is_one_line_exit_2(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    res = CliRunner().invoke(main, ["run", "paper-sim1", "--set", "simulation.t_final=0.01",
+                                    "--out", str(blocker / "sub")])
+    assert res.exit_code == 2
+    assert res.output.strip().startswith("flexjoint: error: ") and len(res.output.strip().splitlines()) == 1
+
+
 def test_missing_argument_is_a_usage_error():
     res = CliRunner().invoke(main, ["run"])
     assert res.exit_code == 2 and "Missing argument" in res.output

@@ -21,6 +21,10 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except FlexjointError as exc:
             _fail(exc)
+        except OSError as exc:  # an output folder that cannot be written, a full disk, ...
+            click.echo(f"flexjoint: error: {exc.filename or 'output'}: {exc.strerror or exc}; "
+                       "choose a writable --out folder", err=True)
+            sys.exit(2)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

@@ -51,6 +51,17 @@ def _version() -> str:
     return __version__
 
 
+def _vibration_and_bias(result, window: float = 5.0, smooth: float = 0.25) -> tuple[float, float]:
+    """Over the last ``window`` s, the RMS of |e| about its ``smooth``-s moving average (the
+    vibration) and the mean of that moving average (the slow bias), both in rad."""
+    sel = result.t >= result.t[-1] - window
+    err = np.sqrt(np.sum(result.e[sel] ** 2, axis=1))
+    width = max(1, int(round(smooth / np.median(np.diff(result.t)))))
+    slow = np.convolve(err, np.ones(width) / width, mode="same")
+    core = slice(width, -width)
+    return float(np.sqrt(np.mean((err - slow)[core] ** 2))), float(np.mean(slow[core]))
+
+
 def _fmt(x: float) -> str:
     return "—" if x is None or not np.isfinite(x) else f"{x:.3e}"
 
@@ -101,7 +112,8 @@ def _figures(results: dict, fig_dir: Path) -> dict[str, str]:
 
     fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
     for res, label in ((s1, "FL + compensator"), (s1n, "FL alone")):
-        ax.semilogy(res.t, np.sqrt(np.sum(res.e**2, axis=1)) + 1e-16, lw=1, label=label)
+        ax.semilogy(res.t[1:], np.sqrt(np.sum(res.e[1:] ** 2, axis=1)), lw=1, label=label)
+    ax.set_ylim(bottom=1e-7)
     ax.set(xlabel="time (s)", ylabel="|e| (rad)", title="What the compensator buys: Simulation 1 with and without it")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -268,6 +280,12 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
                          f"{_fmt(m['paper-sim1']['mise'])} ({1 / gain:.3g}× worse). Law (35) drives δ toward 0, which "
                          "gravity forbids (δ_ss = G/(rK)); the torque it adds is a disturbance the FL loop must reject. "
                          "The paper shows no FL-only run, so its claim that compensation is needed is not supported here.")
+        vib_c, bias_c = _vibration_and_bias(s1)
+        vib_n, bias_n = _vibration_and_bias(s1n)
+        lines.append(f"- What the compensator does buy is damping: over the last 5 s, FL alone still vibrates with "
+                     f"{vib_n:.2g} rad RMS about a {bias_n:.2g} rad mean error (nothing in (17) sees δ), while FL + "
+                     f"compensator vibrates with {vib_c:.2g} rad RMS about a {bias_c:.2g} rad mean error that the weight "
+                     "drift builds up (`figures/compare_compensator.png`).")
     if s2.diverged:
         lines.append("- The claim that the decentralized adaptive fuzzy scheme tracks as well as FL "
                      "(\"close to\" Simulation 1) is **not supported** on the drive set that reproduces Simulation 1: "
