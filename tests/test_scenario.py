@@ -116,6 +116,34 @@ def test_missing_and_malformed_files(tmp_path):
         load_scenario(bad)
 
 
+def test_explicit_links_need_no_preset(tmp_path):
+    path = tmp_path / "one.toml"
+    path.write_text("""
+name = "one-link"
+[[arm.links]]
+d = 0.0
+a = 0.5
+alpha = 0.0
+mass = 2.0
+com = [-0.25, 0.0, 0.0]
+inertia = [0.01, 0.05, 0.05]
+[drive]
+r = 0.05
+J = 1e-4
+B = 1e-4
+K = 5e3
+[controller]
+kind = "fl"
+[simulation]
+t_final = 0.1
+dt = 2.5e-4
+""")
+    sc = load_scenario(path)
+    assert sc.arm.preset is None and len(sc.arm.links) == 1
+    assert "preset" not in dump_scenario(sc)
+    assert flexjoint.simulate(sc).status == "ok"
+
+
 def test_custom_arm_from_file(tmp_path):
     path = tmp_path / "two.toml"
     path.write_text("""

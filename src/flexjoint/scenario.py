@@ -52,7 +52,7 @@ class LinkSpec(_Strict):
 
 
 class ArmSpec(_Strict):
-    preset: Literal["paper", "planar-two-link", "puma560-3links"] | None = "paper"
+    preset: Literal["paper", "planar-two-link", "puma560-3links"] | None = None
     links: list[LinkSpec] | None = None
     gravity: list[float] = Field(default=[0.0, 0.0, -9.81], min_length=3, max_length=3)
 
@@ -181,7 +181,7 @@ def parse_assignment(item: str) -> tuple[str, Any]:
 def _expand_arm(raw: dict) -> None:
     arm = raw.setdefault("arm", {})
     if isinstance(arm, dict) and arm.get("links") is None:
-        preset = arm.get("preset", "paper")
+        preset = arm.setdefault("preset", "paper")  # no links and no preset: the paper's arm
         rigid = _preset_arm(preset)
         if rigid is not None:
             arm["links"] = [_link_dict(ln) for ln in rigid.links]
