@@ -23,6 +23,7 @@ def build(scenario: Scenario):
     from .fuzzy import FuzzyBasis
     from .model import Drive, FlexibleArm, Link, RigidArm
     from .reference import Cubic
+    from .simulate import mass_and_bias_for
 
     spec = scenario.arm
     links = tuple(
@@ -41,10 +42,7 @@ def build(scenario: Scenario):
                          f"{', '.join(CONTROLLER_PARTS)} with '+', e.g. \"fl+compensator\"")
     q_lyap = np.array(c.Q, dtype=float)
     engine = scenario.simulation.engine
-    if engine == "fast":
-        from .kernels import mass_and_bias as terms
-    else:
-        from .dynamics import mass_and_bias as terms
+    terms = mass_and_bias_for(engine)
     built = []
     for part in parts:
         if part == "fl":

@@ -124,11 +124,14 @@ def simulate_closed_loop(
     """
     if not (math.isfinite(t_final) and t_final > 0):
         raise InputError("simulation.t_final", f"must be a positive horizon in s, got {t_final}")
-    terms = _terms(engine)
+    terms = mass_and_bias_for(engine)
     n = arm.n
     nx = 4 * n
     x0 = rest_state(arm, reference(0.0).q) if x0 is None else np.asarray(x0, dtype=float)
     z0 = controller.init() if z0 is None else np.asarray(z0, dtype=float)
+    if x0.shape != (4 * n,) or z0.shape != (controller.state_size,):
+        raise ValueError(f"x0 must have shape ({4 * n},) and z0 ({controller.state_size},); "
+                         f"got {x0.shape} and {z0.shape}")
     s0 = np.concatenate((x0, z0))
     meta = {"solver": solver.name, "engine": engine, "t_final": float(t_final), "max_state": max_state,
             "control": "continuous" if control_rate is None else f"zoh@{control_rate:g}Hz"}
@@ -162,7 +165,9 @@ def simulate_closed_loop(
                             weights=controller.unpack(s[:, nx:]), status=status, meta=meta)
 
 
-def _terms(engine: str):
+def mass_and_bias_for(engine: str):
+    """The ``(rigid, q, dq) -> (D, C q' + G)`` implementation of an engine: ``"fast"`` (compiled
+    kernels) or ``"reference"`` (NumPy)."""
     if engine == "fast":
         from .kernels import mass_and_bias as fast
 
