@@ -144,6 +144,15 @@ dt = 2.5e-4
     assert flexjoint.simulate(sc).status == "ok"
 
 
+def test_bad_kind_in_file_and_bad_reference_size(tmp_path):
+    path = tmp_path / "kind.toml"
+    path.write_text('[drive]\nr = 0.04\nJ = 2e-4\nB = 0.0\nK = 1e4\n[controller]\nkind = "pid"\nkp = 100.0\n')
+    with pytest.raises(InputError, match="controller.kind: 'pid' is not valid"):
+        load_scenario(path)
+    with pytest.raises(InputError, match="reference.q0/q1: need 1 or 3 values"):
+        load_scenario("paper-sim1", {"reference.q1": [1.0, 2.0]})
+
+
 def test_custom_arm_from_file(tmp_path):
     path = tmp_path / "two.toml"
     path.write_text("""

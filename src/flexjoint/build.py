@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .scenario import CONTROLLER_PARTS, Scenario, _controller_parts
+from .scenario import Scenario, _controller_parts
 
 
 def build(scenario: Scenario):
@@ -35,11 +35,7 @@ def build(scenario: Scenario):
     arm = FlexibleArm(rigid, Drive(r=d.r, J=d.J, B=d.B, K=d.K, n=rigid.n))
     n = rigid.n
     c = scenario.controller
-    parts = _controller_parts(scenario)
-    unknown = [p for p in parts if p not in CONTROLLER_PARTS]
-    if unknown or not parts or len(set(parts)) != len(parts):
-        raise InputError("controller.kind", f"{c.kind!r} is not valid; join distinct parts from "
-                         f"{', '.join(CONTROLLER_PARTS)} with '+', e.g. \"fl+compensator\"")
+    parts = _controller_parts(scenario)  # validated by the schema
     q_lyap = np.array(c.Q, dtype=float)
     engine = scenario.simulation.engine
     terms = mass_and_bias_for(engine)
@@ -56,10 +52,10 @@ def build(scenario: Scenario):
                 FuzzyBasis(c.compensator_scale.x, c.compensator_scale.dx, c.sigma, engine), c.f0))
     controller = built[0] if len(built) == 1 else Sum(tuple(built))
     r = scenario.reference
-    q0 = np.broadcast_to(np.asarray(r.q0, dtype=float), (n,))
-    q1 = np.broadcast_to(np.asarray(r.q1, dtype=float), (n,))
     if np.size(r.q0) not in (1, n) or np.size(r.q1) not in (1, n):
         raise InputError("reference.q0/q1", f"need 1 or {n} values")
+    q0 = np.broadcast_to(np.asarray(r.q0, dtype=float), (n,))
+    q1 = np.broadcast_to(np.asarray(r.q1, dtype=float), (n,))
     reference = Cubic(q0, q1, r.duration)
     if scenario.initial.q is not None and len(scenario.initial.q) != n:
         raise InputError("initial.q", f"needs {n} values, got {len(scenario.initial.q)}")

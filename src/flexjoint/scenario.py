@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .errors import InputError
 
@@ -95,6 +95,15 @@ class ControllerSpec(_Strict):
     sigma: PositiveFloat = 0.3
     compensator_scale: FuzzyScaling = FuzzyScaling()
     dafc_scale: FuzzyScaling = FuzzyScaling()
+
+    @field_validator("kind")
+    @classmethod
+    def _known_parts(cls, kind: str) -> str:
+        parts = [p.strip() for p in kind.split("+")]
+        if not all(p in CONTROLLER_PARTS for p in parts) or len(set(parts)) != len(parts):
+            raise ValueError(f"{kind!r} is not valid; join distinct parts from {', '.join(CONTROLLER_PARTS)} "
+                             "with '+', e.g. \"fl+compensator\"")
+        return "+".join(parts)
 
 
 class SimulationSpec(_Strict):
@@ -231,6 +240,8 @@ def _format_error(exc: ValidationError) -> InputError:
             model = LinkSpec
         valid = ", ".join(model.model_fields) if model else "see the docs"
         return InputError(loc, f"unknown key; valid keys{' in ' + parent if parent else ''}: {valid}")
+    if err["type"] == "value_error":
+        return InputError(loc, str(err["ctx"]["error"]))
     if err["type"] == "missing":
         return InputError(loc, "is required")
     got = err.get("input")
