@@ -37,7 +37,8 @@ def test_paper_sim2_diverges_at_dt_and_half_dt():
 
 def test_reproduce_writes_report(tmp_path):
     out = tmp_path / "repro"
-    res = CliRunner().invoke(main, ["reproduce", "--out", str(out)], catch_exceptions=False)
+    # one process: the suite already runs on both cores under xdist
+    res = CliRunner().invoke(main, ["reproduce", "--out", str(out), "--jobs", "1"], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     report = (out / "REPORT.md").read_text()
     for name in ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff"):
