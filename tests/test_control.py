@@ -5,9 +5,12 @@ import pytest
 
 from flexjoint import dynamics, presets
 from flexjoint.control import (
+    CompositeSingularPerturbation,
     DecentralizedAdaptiveFuzzy,
+    ExactLinearization,
     FeedbackLinearization,
     FlexibilityCompensator,
+    PDGravity,
     Measurement,
     RefSample,
     Sum,
@@ -25,19 +28,29 @@ def _state(rng, n=3):
     theta = q / ARM.drive.r + rng.normal(scale=0.3, size=n)
     dtheta = dq / ARM.drive.r + rng.normal(scale=0.5, size=n)
     y = Measurement(q, dq, theta, dtheta)
-    ref = RefSample(*rng.normal(size=(3, n)))
+    ref = RefSample(*rng.normal(size=(5, n)))
     return y, ref
 
 
 def registry():
+    """Every controller flexjoint ships, in its plain and its robust (sigma-mod / projection)
+    configurations, on both engines where it has a choice."""
     r = ARM.drive.r
     return {
         "fl": FeedbackLinearization(ARM, 200, 5),
         "fl-fast": FeedbackLinearization(ARM, 200, 5, fast_terms),
         "compensator": FlexibilityCompensator(r, [100, 10, 10]),
+        "compensator-sigma-proj": FlexibilityCompensator(r, [100, 10, 10], leakage=0.5, bound=0.3),
         "dafc": DecentralizedAdaptiveFuzzy([5000] * 3),
+        "dafc-sigma-proj": DecentralizedAdaptiveFuzzy([5000] * 3, leakage=0.5, bound=0.3),
         "fl+compensator": FeedbackLinearization(ARM, 200, 5) + FlexibilityCompensator(r, [100, 10, 10]),
         "dafc+compensator": DecentralizedAdaptiveFuzzy([5000] * 3) + FlexibilityCompensator(r, 5000),
+        "pd": PDGravity(ARM, 400, 40),
+        "pd-ff": PDGravity(ARM, 400, 40, tracking=True),
+        "sp": CompositeSingularPerturbation(ARM, 200, 5, 20),
+        "sp-fast": CompositeSingularPerturbation(ARM, 200, 5, 20, fast_terms),
+        "efl": ExactLinearization(ARM, [-20] * 4),
+        "efl-fast": ExactLinearization(ARM, [-20] * 4, fast_terms),
     }
 
 

@@ -357,8 +357,11 @@ def test_dynamics_functions_are_pure(make):
         first_copy = copy.deepcopy(first)
         # scribble over every returned array, then call again
         for out in (first if isinstance(first, tuple) else (first,)):
-            if isinstance(out, np.ndarray):
+            if isinstance(out, np.ndarray) and out.flags.writeable:
                 out[...] = np.nan
+            elif isinstance(out, np.ndarray):  # a shared (cached) result must refuse writes
+                with pytest.raises(ValueError, match="read-only"):
+                    out[...] = np.nan
         second = call()
         for a, b in zip(first_copy if isinstance(first_copy, tuple) else (first_copy,),
                         second if isinstance(second, tuple) else (second,)):

@@ -149,7 +149,7 @@ def test_bad_kind_in_file_and_bad_reference_size(tmp_path):
     path.write_text('[drive]\nr = 0.04\nJ = 2e-4\nB = 0.0\nK = 1e4\n[controller]\nkind = "pid"\nkp = 100.0\n')
     with pytest.raises(InputError, match="controller.kind: 'pid' is not valid"):
         load_scenario(path)
-    with pytest.raises(InputError, match="reference.q0/q1: need 1 or 3 values"):
+    with pytest.raises(InputError, match="reference.q1: needs 1 or 3 values"):
         load_scenario("paper-sim1", {"reference.q1": [1.0, 2.0]})
 
 

@@ -5,7 +5,10 @@ The public surface:
 - :func:`load_scenario`, :func:`simulate` and :class:`SimulationResult`;
 - :mod:`flexjoint.dynamics` (M, C, g, RNEA, forward dynamics) and :mod:`flexjoint.presets`;
 - :mod:`flexjoint.control` (feedback linearisation, the adaptive fuzzy compensator, the
-  decentralized adaptive fuzzy controller, and their composition with ``+``);
+  decentralized adaptive fuzzy controller, the baselines PD + gravity, singular perturbation and
+  exact linearisation, and their composition with ``+``);
+- :mod:`flexjoint.conditions` (disturbance, measurement noise, torque saturation) and
+  :mod:`flexjoint.compare` (controllers x conditions);
 - :mod:`flexjoint.plant`, :mod:`flexjoint.fuzzy`, :mod:`flexjoint.metrics`, :mod:`flexjoint.plots`.
 """
 
@@ -14,7 +17,7 @@ from .api import simulate
 from .build import build
 from .errors import FlexjointError, InputError
 from .model import Drive, FlexibleArm, Link, RigidArm
-from .reference import Cubic
+from .reference import Cubic, Quintic, Septic, Sinusoid, make_reference
 from .results import SimulationResult
 from .scenario import Scenario, list_scenarios, load_scenario
 from .simulate import RK4, Adaptive, simulate_closed_loop
@@ -24,5 +27,6 @@ __version__ = "0.1.0"
 __all__ = [
     "control", "dynamics", "fuzzy", "metrics", "plant", "presets", "simulate", "simulate_closed_loop",
     "load_scenario", "list_scenarios", "Scenario", "SimulationResult", "RK4", "Adaptive", "Link",
-    "RigidArm", "Drive", "FlexibleArm", "Cubic", "FlexjointError", "InputError", "build",
+    "RigidArm", "Drive", "FlexibleArm", "Cubic", "Quintic", "Septic",
+    "Sinusoid", "make_reference", "FlexjointError", "InputError", "build",
 ]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .build import build
+from .build import build, plant_conditions
 from .plant import rest_state
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario
@@ -39,7 +39,7 @@ def simulate(scenario: Scenario | str) -> SimulationResult:
     output_dt = sim.output_dt if sim.solver == "rk4" else (sim.output_dt or sim.dt)
     result = simulate_closed_loop(arm, controller, reference, sim.t_final, solver_for(scenario), x0=x0,
                                   control_rate=sim.control_rate, output_dt=output_dt, max_state=sim.max_state,
-                                  engine=sim.engine)
+                                  engine=sim.engine, **plant_conditions(scenario, arm.n))
     result.meta["scenario"] = scenario.name
     result.meta["r"] = arm.drive.r.tolist()
     result.meta["controller"] = getattr(controller, "name", type(controller).__name__)

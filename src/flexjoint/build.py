@@ -1,4 +1,5 @@
-"""From scenario data to objects: the flexible arm, the composed controller and the reference."""
+"""From scenario data to objects: the plant (with its payload), the controller built on its own
+model (with the model error), the reference, and the plant-side conditions."""
 
 from __future__ import annotations
 
@@ -8,55 +9,117 @@ from .errors import InputError
 from .scenario import Scenario, _controller_parts
 
 
-def build(scenario: Scenario):
-    """Turn a scenario into ``(arm, controller, reference)`` objects.
+def _per_joint(value, n: int, field: str) -> np.ndarray:
+    v = np.array(value, dtype=float).reshape(-1)
+    if v.size not in (1, n):
+        raise InputError(field, f"needs 1 or {n} values (one per joint), got {v.size}")
+    return np.broadcast_to(v, (n,)).copy()
 
-    Model-level checks happen here (inertia definiteness, per-joint sizes); each failure is an
-    :class:`~flexjoint.errors.InputError` naming the scenario field.
-    """
-    from .control import (
-        DecentralizedAdaptiveFuzzy,
-        FeedbackLinearization,
-        FlexibilityCompensator,
-        Sum,
-    )
-    from .fuzzy import FuzzyBasis
-    from .model import Drive, FlexibleArm, Link, RigidArm
-    from .reference import Cubic
-    from .simulate import mass_and_bias_for
+
+def _rigid_arm(scenario: Scenario):
+    from .model import Link, RigidArm
 
     spec = scenario.arm
     links = tuple(
         Link(d=ls.d, a=ls.a, alpha=ls.alpha, mass=ls.mass, com=ls.com, inertia=ls.inertia, offset=ls.offset,
              name=f"arm.links.{i + 1}")
         for i, ls in enumerate(spec.links or ()))
-    rigid = RigidArm(links=links, gravity=spec.gravity, name=spec.preset or "custom")
-    d = scenario.drive
-    arm = FlexibleArm(rigid, Drive(r=d.r, J=d.J, B=d.B, K=d.K, n=rigid.n))
-    n = rigid.n
+    return RigidArm(links=links, gravity=spec.gravity, name=spec.preset or "custom")
+
+
+def controller_model(scenario: Scenario, arm):
+    """The arm as the controller believes it: the plant without payload, scaled by
+    ``model_error`` (masses, inertias, motor inertia J, stiffness K)."""
+    from .model import FlexibleArm
+
+    n = arm.n
+    me = scenario.model_error
+    rigid = arm.rigid.scaled(_per_joint(me.mass, n, "model_error.mass"), _per_joint(me.inertia, n, "model_error.inertia"))
+    model = FlexibleArm(rigid, arm.drive)
+    return model.with_drive(J=arm.drive.J * _per_joint(me.J, n, "model_error.J"),
+                            K=arm.drive.K * _per_joint(me.K, n, "model_error.K"))
+
+
+def build_controller(scenario: Scenario, model):
+    """The controller of ``scenario.controller`` on the controller's ``model``."""
+    from .control import (
+        CompositeSingularPerturbation,
+        DecentralizedAdaptiveFuzzy,
+        ExactLinearization,
+        FeedbackLinearization,
+        FlexibilityCompensator,
+        PDGravity,
+        Sum,
+    )
+    from .fuzzy import FuzzyBasis
+    from .simulate import mass_and_bias_for
+
+    n = model.n
     c = scenario.controller
-    parts = _controller_parts(scenario)  # validated by the schema
     q_lyap = np.array(c.Q, dtype=float)
     engine = scenario.simulation.engine
     terms = mass_and_bias_for(engine)
+    robust = {"leakage": c.sigma_mod, "bound": c.weight_bound}
     built = []
-    for part in parts:
+    for part in _controller_parts(scenario):  # validated by the schema
         if part == "fl":
-            built.append(FeedbackLinearization(arm, c.kp, c.kd, terms))
+            built.append(FeedbackLinearization(model, c.kp, c.kd, terms))
         elif part == "dafc":
             built.append(DecentralizedAdaptiveFuzzy(
-                c.alpha, c.k1, c.k2, q_lyap, FuzzyBasis(c.dafc_scale.x, c.dafc_scale.dx, c.sigma, engine), c.y0, n_joints=n))
-        else:
+                c.alpha, c.k1, c.k2, q_lyap, FuzzyBasis(c.dafc_scale.x, c.dafc_scale.dx, c.sigma, engine), c.y0,
+                n_joints=n, **robust))
+        elif part == "compensator":
             built.append(FlexibilityCompensator(
-                arm.drive.r, c.gamma, c.k1, c.k2, q_lyap,
-                FuzzyBasis(c.compensator_scale.x, c.compensator_scale.dx, c.sigma, engine), c.f0))
-    controller = built[0] if len(built) == 1 else Sum(tuple(built))
+                model.drive.r, c.gamma, c.k1, c.k2, q_lyap,
+                FuzzyBasis(c.compensator_scale.x, c.compensator_scale.dx, c.sigma, engine), c.f0, **robust))
+        elif part in ("pd", "pd-ff"):
+            built.append(PDGravity(model, c.pd_kp, c.pd_kd, tracking=part == "pd-ff"))
+        elif part == "sp":
+            built.append(CompositeSingularPerturbation(model, c.kp, c.kd, c.kv, terms))
+        elif part == "efl":
+            built.append(ExactLinearization(model, c.efl_poles, terms))
+    return built[0] if len(built) == 1 else Sum(tuple(built))
+
+
+def build(scenario: Scenario):
+    """Turn a scenario into ``(arm, controller, reference)`` objects.
+
+    ``arm`` is the true plant (payload included); the controller is built on
+    :func:`controller_model`. Model-level checks happen here (inertia definiteness, per-joint
+    sizes); each failure is an :class:`~flexjoint.errors.InputError` naming the scenario field.
+    """
+    from .model import Drive, FlexibleArm
+    from .reference import make_reference
+
+    rigid = _rigid_arm(scenario)
+    d = scenario.drive
+    nominal = FlexibleArm(rigid, Drive(r=d.r, J=d.J, B=d.B, K=d.K, n=rigid.n))
+    n = rigid.n
+    p = scenario.payload
+    arm = FlexibleArm(rigid.with_payload(p.mass, p.com, p.inertia), nominal.drive) if p.mass > 0 else nominal
+    controller = build_controller(scenario, controller_model(scenario, nominal))
     r = scenario.reference
-    if np.size(r.q0) not in (1, n) or np.size(r.q1) not in (1, n):
-        raise InputError("reference.q0/q1", f"need 1 or {n} values")
-    q0 = np.broadcast_to(np.asarray(r.q0, dtype=float), (n,))
-    q1 = np.broadcast_to(np.asarray(r.q1, dtype=float), (n,))
-    reference = Cubic(q0, q1, r.duration)
+    reference = make_reference(r.kind, n, **r.params())
     if scenario.initial.q is not None and len(scenario.initial.q) != n:
         raise InputError("initial.q", f"needs {n} values, got {len(scenario.initial.q)}")
+    plant_conditions(scenario, n)
     return arm, controller, reference
+
+
+def plant_conditions(scenario: Scenario, n: int) -> dict:
+    """Keyword arguments of :func:`flexjoint.simulate.simulate_closed_loop` for the scenario's
+    disturbance, measurement noise and torque limits (empty for the paper's ideal conditions)."""
+    from .conditions import Disturbance, MeasurementNoise
+
+    out: dict = {}
+    dist = scenario.disturbance
+    if dist.kind != "none":
+        out["disturbance"] = Disturbance(dist.kind, _per_joint(dist.amplitude, n, "disturbance.amplitude"),
+                                         dist.start, dist.frequency, dist.phase)
+    noise = scenario.noise
+    if noise.active:
+        std = np.concatenate([_per_joint(getattr(noise, k), n, f"noise.{k}") for k in ("q", "dq", "theta", "dtheta")])
+        out["noise"] = MeasurementNoise(std, noise.seed)
+    if scenario.actuator.tau_max is not None:
+        out["tau_max"] = _per_joint(scenario.actuator.tau_max, n, "actuator.tau_max")
+    return out

@@ -101,5 +101,42 @@ def dt_study_cmd(scenario: str, dts: tuple[float, ...], sets: tuple[str, ...]) -
         click.echo(row)
 
 
+def _compare_epilog() -> str:
+    from .compare import conditions, controllers
+
+    def block(title, table):
+        return f"\b\n{title}:\n" + "\n".join(f"  {k:16s} {v['description']}" for k, v in table.items())
+
+    return block("Controllers (--controllers)", controllers()) + "\n\n" + block("Conditions (--conditions)", conditions())
+
+
+@main.command(epilog=_compare_epilog())
+@click.argument("scenario")
+@click.option("--controllers", "ctrl", required=True, metavar="A,B,...",
+              help="Comma-separated controller names (listed below), or all.")
+@click.option("--conditions", "cond", default="nominal", show_default=True, metavar="X,Y,...",
+              help="Comma-separated condition names (listed below), or all.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Output folder for comparison.csv, COMPARISON.md and figures/.")
+@click.option("--report", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the markdown report here instead of OUT/COMPARISON.md.")
+@click.option("--title", default=None, help="Title of the report.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a scenario value in every run, e.g. --set simulation.t_final=5.")
+@click.option("--jobs", type=click.IntRange(1, 64), default=2, show_default=True, help="Runs in parallel processes.")
+def compare(scenario, ctrl, cond, out, report, title, sets, jobs) -> None:
+    """Run controllers x conditions on SCENARIO and write a side-by-side comparison."""
+    from .compare import compare as run_compare
+    from .compare import conditions, controllers, select
+
+    names = select(ctrl, controllers(), "--controllers", [])
+    if not names:
+        raise click.UsageError("--controllers needs at least one name")
+    conds = select(cond, conditions(), "--conditions", ["nominal"])
+    path = run_compare(scenario, names, conds, out, _overrides(sets), jobs=jobs, report=report, title=title,
+                       echo=click.echo)
+    click.echo(f"report: {path}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

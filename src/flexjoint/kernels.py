@@ -93,11 +93,58 @@ def mass_bias_kernel(dh_static, offset, mass, com, inertia, gravity, q, dq):
     return m_out, h
 
 
+_LAST: list = [None, b"", b"", None]  # arm, q bytes, dq bytes, (D, h) of the last call
+
+
 def mass_and_bias(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Compiled twin of :func:`flexjoint.dynamics.mass_and_bias`."""
+    """Compiled twin of :func:`flexjoint.dynamics.mass_and_bias`.
+
+    The last result is remembered: the plant and a model-based controller on the same arm ask
+    for the same (q, q') within one right-hand side. The arrays returned are shared, hence
+    read-only.
+    """
     arm = model.rigid if isinstance(model, FlexibleArm) else model
-    return mass_bias_kernel(arm._dh_static, arm._offset, arm._mass, arm._com, arm._inertia, arm.gravity,
-                            np.asarray(q, dtype=np.float64), np.asarray(dq, dtype=np.float64))
+    q = np.asarray(q, dtype=np.float64)
+    dq = np.asarray(dq, dtype=np.float64)
+    qb, dqb = q.tobytes(), dq.tobytes()
+    last = _LAST
+    if last[0] is arm and last[1] == qb and last[2] == dqb:
+        return last[3]
+    out = mass_bias_kernel(arm._dh_static, arm._offset, arm._mass, arm._com, arm._inertia, arm.gravity, q, dq)
+    for a in out:
+        a.setflags(write=False)
+    last[0], last[1], last[2], last[3] = arm, qb, dqb, out
+    return out
+
+
+@njit(cache=True)
+def solve_spd(a, b):
+    """x = a^-1 b for a small symmetric positive-definite a (Cholesky, no pivoting needed)."""
+    n = b.size
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = a[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            low[i, j] = math.sqrt(acc) if i == j else acc / low[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        acc = b[i]
+        for k in range(i):
+            acc -= low[i, k] * y[k]
+        y[i] = acc / low[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= low[k, i] * x[k]
+        x[i] = acc / low[i, i]
+    return x
+
+
+#: The linear solver that goes with these terms (used by :func:`flexjoint.plant.flexible_dynamics`).
+mass_and_bias.solve = solve_spd
 
 
 @njit(cache=True)

@@ -127,10 +127,49 @@ class RigidArm:
         """Number of joints."""
         return len(self.links)
 
-    def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> "RigidArm":
-        """Return a copy with every mass and inertia tensor scaled (a model-mismatch helper)."""
+    def scaled(self, mass: float | np.ndarray = 1.0, inertia: float | np.ndarray = 1.0) -> "RigidArm":
+        """Return a copy with the masses and inertia tensors scaled, one factor for every link or
+        one per link (a model-mismatch helper)."""
+        ms = np.broadcast_to(np.asarray(mass, dtype=float), (self.n,))
+        js = np.broadcast_to(np.asarray(inertia, dtype=float), (self.n,))
+        if np.all(ms == 1.0) and np.all(js == 1.0):
+            return self
         return replace(self, links=tuple(
-            replace(ln, mass=ln.mass * mass, inertia=ln.inertia * inertia) for ln in self.links))
+            replace(ln, mass=ln.mass * m, inertia=ln.inertia * j) for ln, m, j in zip(self.links, ms, js)))
+
+    def with_payload(self, mass: float, com: np.ndarray = (0.0, 0.0, 0.0),
+                     inertia: np.ndarray = (0.0, 0.0, 0.0)) -> "RigidArm":
+        """Return a copy with a payload rigidly attached to the last link.
+
+        Parameters
+        ----------
+        mass : float
+            Payload mass, kg (>= 0; 0 returns the arm unchanged).
+        com : array_like, shape (3,)
+            Payload centre of mass in the last DH frame (the end-effector frame), m.
+        inertia : array_like, shape (3,) or (3, 3)
+            Payload inertia about its own COM, frame-n axes, kg m^2 (default: a point mass).
+
+        The last link's mass, COM and inertia become those of the combined body (parallel-axis
+        theorem).
+        """
+        mass = float(mass)
+        if not (np.isfinite(mass) and mass >= 0):
+            raise InputError("payload.mass", f"must be >= 0 kg, got {mass:g}")
+        if mass == 0.0:
+            return self
+        cp = np.array(com, dtype=float).reshape(3)
+        ip = np.array(inertia, dtype=float)
+        ip = np.diag(ip) if ip.shape == (3,) else ip.reshape(3, 3)
+        last = self.links[-1]
+        total = last.mass + mass
+        c = (last.mass * last.com + mass * cp) / total
+
+        def shift(m: float, r: np.ndarray) -> np.ndarray:
+            return m * (r @ r * np.eye(3) - np.outer(r, r))
+
+        inertia_c = last.inertia + shift(last.mass, last.com - c) + ip + shift(mass, cp - c)
+        return replace(self, links=self.links[:-1] + (replace(last, mass=total, com=c, inertia=inertia_c),))
 
 
 def _dh_static(link: Link) -> np.ndarray:

@@ -49,7 +49,9 @@ def flexible_dynamics(arm: FlexibleArm, x: np.ndarray, tau_m: np.ndarray,
         External disturbance phi on the link side (eq. 39), N m.
     terms : callable
         ``terms(rigid, q, dq) -> (D, C q' + G)``: :func:`flexjoint.dynamics.mass_and_bias`
-        (NumPy reference) or its compiled twin :func:`flexjoint.kernels.mass_and_bias`.
+        (NumPy reference) or its compiled twin :func:`flexjoint.kernels.mass_and_bias`. If it
+        has a ``solve`` attribute, that solves D q'' = rhs (the compiled Cholesky); otherwise
+        :func:`numpy.linalg.solve` does.
     """
     n = arm.n
     q, dq, theta, dtheta = split_state(np.asarray(x, dtype=float), n)
@@ -59,7 +61,7 @@ def flexible_dynamics(arm: FlexibleArm, x: np.ndarray, tau_m: np.ndarray,
     rhs = spring - bias
     if tau_ext is not None:
         rhs = rhs - tau_ext
-    ddq = np.linalg.solve(mass, rhs)
+    ddq = getattr(terms, "solve", np.linalg.solve)(mass, rhs)
     ddtheta = (tau_m - d.B * dtheta - d.r * spring) / d.J
     return np.concatenate((dq, ddq, dtheta, ddtheta))
 

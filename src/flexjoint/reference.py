@@ -1,53 +1,389 @@
-"""Reference trajectories with exact derivatives."""
+"""Reference trajectories with exact derivatives up to order 4.
+
+Every reference is a callable ``reference(t) -> RefSample`` that gives q_ref and its first four time
+derivatives (the exact linearisation of Spong (1987) needs q_ref up to the 4th derivative). It also
+has ``derivatives(t, order)``, which returns them stacked as an array of shape ``(order + 1, n)``.
+
+* :class:`Cubic`, :class:`Quintic` and :class:`Septic` are rest-to-rest polynomials from q0 to q1
+  over ``duration`` seconds. They stay at q0 before t = 0 and at q1 after t = duration.
+* :class:`Sinusoid` is a sine wave with its own offset, amplitude and phase for each joint.
+* :func:`make_reference` builds any of them from a kind name and keyword parameters, with scalars
+  broadcast to n joints.
+"""
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+from numpy.polynomial import polynomial as _poly
 
 from .control.base import RefSample
 from .errors import InputError
 
+MAX_ORDER = 4
+"""Highest derivative order every reference provides exactly."""
+
+
+def _check_order(order: int) -> int:
+    order = operator.index(order)
+    if not 0 <= order <= MAX_ORDER:
+        raise ValueError(f"order must be between 0 and {MAX_ORDER}, got {order}")
+    return order
+
+
+def _vector(value, field: str) -> np.ndarray:
+    """``value`` as a finite 1-D float array (a scalar becomes one element)."""
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        raise InputError(field, f"must be a number or a list of numbers, got {value!r}") from None
+    if arr.ndim != 1:
+        raise InputError(field, f"must be a number or a flat list of numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(field, f"must be finite, got {arr.tolist()}")
+    return arr
+
+
+def _positive(value, field: str, unit: str) -> float:
+    """``value`` as a finite float > 0."""
+    try:
+        if np.ndim(value) != 0:
+            raise TypeError
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(field, f"must be a single number > 0 {unit}, got {value!r}") from None
+    if not (np.isfinite(x) and x > 0):
+        raise InputError(field, f"must be > 0 {unit}, got {value}")
+    return x
+
+
+def _broadcast(field_a: str, a: np.ndarray, field_b: str, *others: np.ndarray) -> tuple[np.ndarray, ...]:
+    try:
+        return tuple(np.array(x) for x in np.broadcast_arrays(a, *others))
+    except ValueError:
+        sizes = ", ".join(str(x.size) for x in (a, *others))
+        raise InputError(field_b, f"has a size that does not match {field_a} (sizes {sizes}); "
+                         "give 1 value or one per joint") from None
+
+
+class _Reference:
+    """What every reference shares: ``__call__`` from ``derivatives``."""
+
+    def derivatives(self, t: float, order: int = 2) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __call__(self, t: float) -> RefSample:
+        """The reference at time ``t`` [s]: ``RefSample(q, dq, ddq, d3q, d4q)``, each shape (n,)."""
+        d = self.derivatives(t, MAX_ORDER)
+        return RefSample(d[0], d[1], d[2], d[3], d[4])
+
 
 @dataclass(frozen=True)
-class Cubic:
-    """Rest-to-rest cubic q_ref = q0 + (q1 - q0)(3s^2 - 2s^3), s = t / T, held after T.
+class _RestToRest(_Reference):
+    """A rest-to-rest move q_ref = q0 + (q1 - q0) p(s), with s = t / T and T = ``duration``.
 
-    With q0 = 0, q1 = pi/2 and T = 20 s this is the paper's eq. (63),
-    q_ref = (3 pi / 800) t^2 - (pi / 8000) t^3 (NOTES.md's reading). Its velocity is zero at both
-    ends; its acceleration jumps at t = 0 and t = T, its 3rd derivative is constant inside and its
-    4th is zero.
+    p is a polynomial on [0, 1] with p(0) = 0 and p(1) = 1. A subclass gives its coefficients in
+    ascending powers of s in ``_COEFFS``. The k-th time derivative inside [0, T] is
+    (q1 - q0) p^(k)(s) / T^k, where p^(k) comes from :func:`numpy.polynomial.polynomial.polyder`.
+    Outside [0, T] the position is held (s is clamped to [0, 1]) and every derivative is zero. At
+    t = 0 and t = T exactly, the polynomial's own values are used.
     """
 
     q0: np.ndarray
     q1: np.ndarray
     duration: float
 
+    _COEFFS: ClassVar[tuple[float, ...]] = ()
+    _TABLE: ClassVar[tuple[tuple[float, ...], ...]] = ()
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        coeffs = np.asarray(cls._COEFFS, dtype=float)
+        cls._TABLE = tuple(tuple(float(c) for c in _poly.polyder(coeffs, k)) for k in range(MAX_ORDER + 1))
+
     def __post_init__(self) -> None:
-        if not self.duration > 0:
-            raise InputError("reference.duration", f"must be > 0 s, got {self.duration}")
-        object.__setattr__(self, "q0", np.atleast_1d(np.asarray(self.q0, dtype=float)))
-        object.__setattr__(self, "q1", np.atleast_1d(np.asarray(self.q1, dtype=float)))
+        duration = _positive(self.duration, "reference.duration", "s")
+        q0, q1 = _broadcast("reference.q0", _vector(self.q0, "reference.q0"),
+                            "reference.q1", _vector(self.q1, "reference.q1"))
+        object.__setattr__(self, "duration", duration)
+        object.__setattr__(self, "q0", q0)
+        object.__setattr__(self, "q1", q1)
 
     def derivatives(self, t: float, order: int = 2) -> np.ndarray:
-        """q_ref and its derivatives up to ``order`` at time t, shape (order + 1, n)."""
+        """q_ref and its time derivatives up to ``order`` at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        order : int, default 2
+            Highest derivative, 0 to 4.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(order + 1, n)``. Row k is the k-th derivative [rad/s^k].
+
+        Raises
+        ------
+        ValueError
+            If ``order`` is outside 0 to 4.
+        """
+        order = _check_order(order)
         big_t = self.duration
         s = min(max(t, 0.0), big_t) / big_t
         inside = 0.0 <= t <= big_t
         delta = self.q1 - self.q0
-        poly = [3 * s**2 - 2 * s**3, (6 * s - 6 * s**2) / big_t, (6 - 12 * s) / big_t**2, -12 / big_t**3, 0.0]
-        out = np.empty((order + 1, self.q0.size))
+        coeffs = []
         for k in range(order + 1):
-            c = poly[k] if (k == 0 or inside) else 0.0
-            out[k] = (self.q0 if k == 0 else 0.0) + delta * c
+            c = 0.0
+            if k == 0 or inside:
+                # Sum c_j s^j term by term rather than by Horner's rule, so that the cubic gives
+                # exactly the floating-point numbers of its original closed-form code.
+                for j, cj in enumerate(self._TABLE[k]):
+                    if cj != 0.0:
+                        c = c + cj * s**j
+                if k:
+                    c = c / big_t**k
+            coeffs.append(c)
+        out = np.asarray(coeffs)[:, None] * delta
+        out[0] = self.q0 + out[0]
         return out
 
-    def __call__(self, t: float) -> RefSample:
-        d = self.derivatives(t, 2)
-        return RefSample(d[0], d[1], d[2])
+
+@dataclass(frozen=True)
+class Cubic(_RestToRest):
+    """Rest-to-rest cubic q_ref = q0 + (q1 - q0)(3s^2 - 2s^3), s = t / T, held after T.
+
+    With q0 = 0, q1 = pi/2 and T = 20 s this is the paper's eq. (63),
+    q_ref = (3 pi / 800) t^2 - (pi / 8000) t^3 (NOTES.md's reading). Its velocity is zero at both
+    ends. Its acceleration jumps at t = 0 and t = T. Its 3rd derivative is constant inside and
+    jumps at the ends, and its 4th is zero.
+
+    Parameters
+    ----------
+    q0, q1 : array_like
+        Start and end positions [rad], each a scalar or shape (n,). They are broadcast together.
+    duration : float
+        T [s], > 0.
+
+    Raises
+    ------
+    InputError
+        ``reference.duration`` if T is not a finite number > 0. ``reference.q0`` or ``reference.q1``
+        if a position is not numeric, not finite, or has a size that does not match the other.
+
+    See Also
+    --------
+    Quintic, Septic : smoother rest-to-rest moves.
+    paper_reference : eq. (63) for n joints.
+
+    Notes
+    -----
+    This is the cubic with the smallest integral of squared acceleration among those that start
+    and end at rest.
+    """
+
+    _COEFFS: ClassVar[tuple[float, ...]] = (0.0, 0.0, 3.0, -2.0)
+
+
+@dataclass(frozen=True)
+class Quintic(_RestToRest):
+    """Rest-to-rest quintic q_ref = q0 + (q1 - q0)(10s^3 - 15s^4 + 6s^5), s = t / T, held after T.
+
+    This is the minimum-jerk profile (Flash & Hogan, 1985). Its velocity and acceleration are zero
+    at both ends, so q_ref and its first two derivatives are continuous for all t. Its 3rd
+    derivative (jerk) jumps at t = 0 and t = T, and its 4th derivative is non-zero inside.
+
+    Parameters
+    ----------
+    q0, q1 : array_like
+        Start and end positions [rad], each a scalar or shape (n,). They are broadcast together.
+    duration : float
+        T [s], > 0.
+
+    Raises
+    ------
+    InputError
+        ``reference.duration``, ``reference.q0`` or ``reference.q1``, as for :class:`Cubic`.
+    """
+
+    _COEFFS: ClassVar[tuple[float, ...]] = (0.0, 0.0, 0.0, 10.0, -15.0, 6.0)
+
+
+@dataclass(frozen=True)
+class Septic(_RestToRest):
+    """Rest-to-rest septic q_ref = q0 + (q1 - q0)(35s^4 - 84s^5 + 70s^6 - 20s^7), s = t / T.
+
+    It is held at q0 before t = 0 and at q1 after T. This is the minimum-snap profile. Its velocity,
+    acceleration and jerk are zero at both ends, so q_ref and its first three derivatives are
+    continuous for all t. Only the 4th derivative (snap) jumps, at t = 0 and t = T.
+
+    Parameters
+    ----------
+    q0, q1 : array_like
+        Start and end positions [rad], each a scalar or shape (n,). They are broadcast together.
+    duration : float
+        T [s], > 0.
+
+    Raises
+    ------
+    InputError
+        ``reference.duration``, ``reference.q0`` or ``reference.q1``, as for :class:`Cubic`.
+    """
+
+    _COEFFS: ClassVar[tuple[float, ...]] = (0.0, 0.0, 0.0, 0.0, 35.0, -84.0, 70.0, -20.0)
+
+
+@dataclass(frozen=True)
+class Sinusoid(_Reference):
+    """Sine wave q_ref = offset + amplitude sin(2 pi f t + phase), defined for every t.
+
+    The k-th derivative is amplitude w^k sin(w t + phase + k pi / 2), with w = 2 pi f. Note that
+    q_ref'(0) = amplitude w cos(phase) is generally not zero, so a simulation that starts at rest
+    at q_ref(0) begins with a velocity error.
+
+    Parameters
+    ----------
+    offset, amplitude : array_like
+        Mean position [rad] and amplitude [rad], each a scalar or shape (n,).
+    frequency : float
+        f [Hz], > 0. Every joint uses the same f.
+    phase : array_like, default 0.0
+        Phase [rad], a scalar or shape (n,). ``offset``, ``amplitude`` and ``phase`` are
+        broadcast together.
+
+    Raises
+    ------
+    InputError
+        ``reference.frequency`` if f is not a finite number > 0. ``reference.offset``,
+        ``reference.amplitude`` or ``reference.phase`` if one is not numeric, not finite, or has
+        a size that does not match the others.
+    """
+
+    offset: np.ndarray
+    amplitude: np.ndarray
+    frequency: float
+    phase: np.ndarray = 0.0
+
+    def __post_init__(self) -> None:
+        frequency = _positive(self.frequency, "reference.frequency", "Hz")
+        offset = _vector(self.offset, "reference.offset")
+        amplitude = _vector(self.amplitude, "reference.amplitude")
+        phase = _vector(self.phase, "reference.phase")
+        offset, amplitude = _broadcast("reference.offset", offset, "reference.amplitude", amplitude)
+        offset, amplitude, phase = _broadcast("reference.offset", offset, "reference.phase", amplitude, phase)
+        object.__setattr__(self, "frequency", frequency)
+        object.__setattr__(self, "offset", offset)
+        object.__setattr__(self, "amplitude", amplitude)
+        object.__setattr__(self, "phase", phase)
+
+    def derivatives(self, t: float, order: int = 2) -> np.ndarray:
+        """q_ref and its time derivatives up to ``order`` at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        order : int, default 2
+            Highest derivative, 0 to 4.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(order + 1, n)``. Row k is the k-th derivative [rad/s^k].
+
+        Raises
+        ------
+        ValueError
+            If ``order`` is outside 0 to 4.
+        """
+        order = _check_order(order)
+        w = 2.0 * np.pi * self.frequency
+        arg = w * t + self.phase
+        sin, cos = np.sin(arg), np.cos(arg)
+        cycle = (sin, cos, -sin, -cos)  # d^k/dx^k sin x for k = 0, 1, 2, 3 (mod 4)
+        out = np.empty((order + 1, self.offset.size))
+        for k in range(order + 1):
+            out[k] = self.amplitude * w**k * cycle[k % 4]
+        out[0] += self.offset
+        return out
 
 
 def paper_reference(n: int = 3) -> Cubic:
-    """Eq. (63): every joint from 0 to pi/2 rad over 20 s."""
+    """Eq. (63): every joint moves from 0 to pi/2 rad over 20 s (a :class:`Cubic`)."""
     return Cubic(np.zeros(n), np.full(n, np.pi / 2), 20.0)
+
+
+_KINDS: dict[str, tuple[type, tuple[str, ...], tuple[str, ...], dict[str, object]]] = {
+    # kind: (class, per-joint parameters, scalar parameters, defaults)
+    "cubic": (Cubic, ("q0", "q1"), ("duration",), {}),
+    "quintic": (Quintic, ("q0", "q1"), ("duration",), {}),
+    "septic": (Septic, ("q0", "q1"), ("duration",), {}),
+    "sine": (Sinusoid, ("offset", "amplitude", "phase"), ("frequency",), {"phase": 0.0}),
+}
+
+
+def _per_joint(value, n: int, name: str) -> np.ndarray:
+    field = f"reference.{name}"
+    arr = _vector(value, field)
+    if arr.size not in (1, n):
+        raise InputError(field, f"needs 1 or {n} values (one per joint), got {arr.size}")
+    return np.full(n, arr[0]) if arr.size == 1 else arr
+
+
+def make_reference(kind: str, n: int, **params) -> Cubic | Quintic | Septic | Sinusoid:
+    """Build a reference of a named ``kind`` for ``n`` joints.
+
+    Parameters
+    ----------
+    kind : {"cubic", "quintic", "septic", "sine"}
+        :class:`Cubic`, :class:`Quintic`, :class:`Septic` or :class:`Sinusoid`.
+    n : int
+        Number of joints, >= 1.
+    **params
+        For "cubic", "quintic" and "septic": ``q0``, ``q1`` [rad] and ``duration`` [s], all
+        required. For "sine": ``offset``, ``amplitude`` [rad] and ``frequency`` [Hz], which are
+        required, and ``phase`` [rad], default 0. Each position-like parameter (q0, q1, offset,
+        amplitude, phase) is a scalar, which is broadcast to all n joints, or n values.
+        ``duration`` and ``frequency`` are single numbers.
+
+    Returns
+    -------
+    Cubic or Quintic or Septic or Sinusoid
+        Its ``__call__(t)`` gives ``RefSample(q, dq, ddq, d3q, d4q)``, each of shape (n,).
+
+    Raises
+    ------
+    InputError
+        ``reference.kind`` for an unknown kind; the message lists the valid kinds.
+        ``reference.n`` if n is not a positive integer. ``reference.<name>`` for a parameter that
+        the kind does not take, for a missing required parameter, for a per-joint value whose size
+        is neither 1 nor n, or for a value that is out of range.
+
+    Examples
+    --------
+    >>> ref = make_reference("quintic", 3, q0=0.0, q1=[0.5, 1.0, 1.5], duration=4.0)
+    >>> ref(4.0).q.tolist()
+    [0.5, 1.0, 1.5]
+    """
+    if not isinstance(kind, str) or kind not in _KINDS:
+        raise InputError("reference.kind", f"must be one of {', '.join(map(repr, _KINDS))}; got {kind!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError("reference.n", f"must be a positive integer (number of joints), got {n!r}")
+    cls, per_joint, scalar, defaults = _KINDS[kind]
+    allowed = per_joint + scalar
+    for name in params:
+        if name not in allowed:
+            raise InputError(f"reference.{name}",
+                             f"is not a parameter of a {kind!r} reference, which takes {', '.join(allowed)}")
+    values = {**defaults, **params}
+    for name in allowed:
+        if name not in values:
+            raise InputError(f"reference.{name}", f"is required for a {kind!r} reference")
+    kwargs = {name: _per_joint(values[name], int(n), name) for name in per_joint}
+    kwargs.update({name: values[name] for name in scalar})
+    return cls(**kwargs)

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InputError
 
@@ -26,15 +26,20 @@ PerJointPositive = PositiveFloat | list[PositiveFloat]
 PerJointNonNeg = NonNegFloat | list[NonNegFloat]
 Weights = float | list[float] | list[list[float]]
 
-CONTROLLER_PARTS = ("fl", "dafc", "compensator")
+#: Controller parts, joined with '+' in controller.kind (see docs/controllers.md).
+CONTROLLER_PARTS = ("fl", "dafc", "compensator", "pd", "pd-ff", "sp", "efl")
 #: Which controller parts each controller key configures (a key no chosen part uses is an error).
 CONTROLLER_KEY_PARTS = {
-    "kp": {"fl"}, "kd": {"fl"}, "alpha": {"dafc"}, "y0": {"dafc"}, "dafc_scale": {"dafc"},
+    "kp": {"fl", "sp"}, "kd": {"fl", "sp"}, "alpha": {"dafc"}, "y0": {"dafc"}, "dafc_scale": {"dafc"},
     "gamma": {"compensator"}, "f0": {"compensator"}, "compensator_scale": {"compensator"},
     "k1": {"dafc", "compensator"}, "k2": {"dafc", "compensator"}, "Q": {"dafc", "compensator"},
-    "sigma": {"dafc", "compensator"},
+    "sigma": {"dafc", "compensator"}, "sigma_mod": {"dafc", "compensator"},
+    "weight_bound": {"dafc", "compensator"}, "pd_kp": {"pd", "pd-ff"}, "pd_kd": {"pd", "pd-ff"},
+    "kv": {"sp"}, "efl_poles": {"efl"},
 }
 ADAPTIVE_ONLY = ("rtol", "atol", "max_step")
+#: Scenario sections describing operating conditions beyond the paper's (all off by default).
+CONDITION_SECTIONS = ("model_error", "payload", "disturbance", "noise", "actuator")
 
 
 class _Strict(BaseModel):
@@ -69,11 +74,117 @@ class InitialSpec(_Strict):
     preload: bool = Field(default=False, description="springs carry gravity at t = 0")
 
 
+#: Parameters of each reference kind and their defaults (None: required).
+REFERENCE_PARAMS = {
+    "cubic": {"q0": 0.0, "q1": float(np.pi / 2), "duration": 20.0},
+    "quintic": {"q0": 0.0, "q1": float(np.pi / 2), "duration": 20.0},
+    "septic": {"q0": 0.0, "q1": float(np.pi / 2), "duration": 20.0},
+    "sine": {"offset": 0.0, "amplitude": None, "frequency": None, "phase": 0.0},
+}
+
+
 class ReferenceSpec(_Strict):
-    kind: Literal["cubic"] = "cubic"
-    q0: float | list[float] = 0.0
-    q1: float | list[float] = float(np.pi / 2)
-    duration: PositiveFloat = 20.0
+    kind: Literal["cubic", "quintic", "septic", "sine"] = "cubic"
+    q0: float | list[float] | None = Field(default=None, description="start, rad (rest-to-rest kinds)")
+    q1: float | list[float] | None = Field(default=None, description="end, rad (rest-to-rest kinds)")
+    duration: PositiveFloat | None = Field(default=None, description="s (rest-to-rest kinds)")
+    offset: float | list[float] | None = Field(default=None, description="rad (sine)")
+    amplitude: float | list[float] | None = Field(default=None, description="rad (sine)")
+    frequency: PositiveFloat | None = Field(default=None, description="Hz (sine)")
+    phase: float | list[float] | None = Field(default=None, description="rad (sine)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_params(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        kind = data.get("kind", "cubic")
+        if kind not in REFERENCE_PARAMS:
+            return data  # the Literal check reports it
+        data = dict(data)
+        wanted = REFERENCE_PARAMS[kind]
+        for key in data:
+            if key != "kind" and key in cls.model_fields and key not in wanted:
+                raise ValueError(f"reference.{key} does not apply to kind = {kind!r}; its parameters are "
+                                 f"{', '.join(wanted)}")
+        for key, default in wanted.items():
+            if data.get(key) is None:
+                if default is None:
+                    raise ValueError(f"reference.{key} is required for kind = {kind!r}")
+                data[key] = default
+        return data
+
+    def params(self) -> dict[str, Any]:
+        """The parameters of this kind (defaults filled in)."""
+        return {k: getattr(self, k) for k in REFERENCE_PARAMS[self.kind]}
+
+
+class ModelErrorSpec(_Strict):
+    """Scale factors of the controller's model against the true plant (plant unchanged)."""
+
+    mass: PerJointPositive = Field(default=1.0, description="link masses in the controller's model, x true")
+    inertia: PerJointPositive = Field(default=1.0, description="link inertias in the controller's model, x true")
+    J: PerJointPositive = Field(default=1.0, description="motor inertias in the controller's model, x true")
+    K: PerJointPositive = Field(default=1.0, description="joint stiffness in the controller's model, x true")
+
+
+class PayloadSpec(_Strict):
+    """A payload fixed to the end effector (plant only: controllers do not know it)."""
+
+    mass: NonNegFloat = Field(default=0.0, description="kg")
+    com: list[float] = Field(default=[0.0, 0.0, 0.0], min_length=3, max_length=3, description="m, last DH frame")
+    inertia: list[float] | list[list[float]] = Field(default=[0.0, 0.0, 0.0], description="kg m^2 about its COM")
+
+    @model_validator(mode="after")
+    def _needs_mass(self) -> "PayloadSpec":
+        extra = sorted(self.model_fields_set - {"mass"})
+        if self.mass == 0 and extra:
+            raise ValueError(f"payload.{extra[0]} is set but payload.mass = 0, so it would be ignored; set payload.mass")
+        return self
+
+
+class DisturbanceSpec(_Strict):
+    """External link-side torque phi of eq. (39)."""
+
+    kind: Literal["none", "constant", "step", "sine"] = "none"
+    amplitude: float | list[float] = Field(default=0.0, description="N m per joint")
+    start: NonNegFloat = Field(default=0.0, description="s (step)")
+    frequency: PositiveFloat = Field(default=1.0, description="Hz (sine)")
+    phase: float = Field(default=0.0, description="rad (sine)")
+
+    @model_validator(mode="after")
+    def _used(self) -> "DisturbanceSpec":
+        uses = {"none": set(), "constant": {"amplitude"}, "step": {"amplitude", "start"},
+                "sine": {"amplitude", "frequency", "phase"}}[self.kind]
+        extra = sorted(self.model_fields_set - uses - {"kind"})
+        if extra:
+            raise ValueError(f"disturbance.{extra[0]} does not apply to kind = {self.kind!r} "
+                             f"({', '.join(sorted(uses)) or 'no parameters'}); remove it or change disturbance.kind")
+        return self
+
+
+class NoiseSpec(_Strict):
+    """Gaussian measurement noise (standard deviations), seeded."""
+
+    q: PerJointNonNeg = Field(default=0.0, description="rad")
+    dq: PerJointNonNeg = Field(default=0.0, description="rad/s")
+    theta: PerJointNonNeg = Field(default=0.0, description="rad (motor side)")
+    dtheta: PerJointNonNeg = Field(default=0.0, description="rad/s (motor side)")
+    seed: Annotated[int, Field(ge=0)] = 0
+
+    @property
+    def active(self) -> bool:
+        return any(np.any(np.asarray(getattr(self, k)) > 0) for k in ("q", "dq", "theta", "dtheta"))
+
+    @model_validator(mode="after")
+    def _used(self) -> "NoiseSpec":
+        if "seed" in self.model_fields_set and not self.active:
+            raise ValueError("noise.seed is set but every noise level is 0; set noise.q, noise.dq, noise.theta or noise.dtheta")
+        return self
+
+
+class ActuatorSpec(_Strict):
+    tau_max: PerJointPositive | None = Field(default=None, description="motor torque limit, N m")
 
 
 class FuzzyScaling(_Strict):
@@ -93,6 +204,13 @@ class ControllerSpec(_Strict):
     f0: Weights = 0.0
     y0: Weights = 0.0
     sigma: PositiveFloat = 0.3
+    sigma_mod: NonNegFloat = Field(default=0.0, description="sigma-modification leak, 1/s (0: paper's law)")
+    weight_bound: PositiveFloat = Field(default=float("inf"), description="projection radius of each joint's weights")
+    pd_kp: PerJointPositive = Field(default=2000.0, description="PD on motor position, link side, N m/rad")
+    pd_kd: PerJointNonNeg = Field(default=100.0, description="PD on motor rate, link side, N m s/rad")
+    kv: PerJointNonNeg = Field(default=20.0, description="singular perturbation fast damping, N m s/rad")
+    efl_poles: list[float] = Field(default=[-40.0, -40.0, -40.0, -40.0], min_length=4, max_length=4,
+                                   description="exact linearisation error poles, 1/s")
     compensator_scale: FuzzyScaling = FuzzyScaling()
     dafc_scale: FuzzyScaling = FuzzyScaling()
 
@@ -103,6 +221,10 @@ class ControllerSpec(_Strict):
         if not all(p in CONTROLLER_PARTS for p in parts) or len(set(parts)) != len(parts):
             raise ValueError(f"{kind!r} is not valid; join distinct parts from {', '.join(CONTROLLER_PARTS)} "
                              "with '+', e.g. \"fl+compensator\"")
+        whole = [p for p in parts if p not in ("compensator",)]
+        if len(whole) > 1:
+            raise ValueError(f"{kind!r} combines {' and '.join(whole)}, each a complete control law; "
+                             "use one of them, optionally + compensator")
         return "+".join(parts)
 
 
@@ -131,11 +253,18 @@ class Scenario(_Strict):
     reference: ReferenceSpec = ReferenceSpec()
     controller: ControllerSpec
     simulation: SimulationSpec = SimulationSpec()
+    model_error: ModelErrorSpec = ModelErrorSpec()
+    payload: PayloadSpec = PayloadSpec()
+    disturbance: DisturbanceSpec = DisturbanceSpec()
+    noise: NoiseSpec = NoiseSpec()
+    actuator: ActuatorSpec = ActuatorSpec()
 
 
 _SECTIONS = {"arm": ArmSpec, "drive": DriveSpec, "initial": InitialSpec, "reference": ReferenceSpec,
              "controller": ControllerSpec, "simulation": SimulationSpec,
-             "controller.compensator_scale": FuzzyScaling, "controller.dafc_scale": FuzzyScaling}
+             "controller.compensator_scale": FuzzyScaling, "controller.dafc_scale": FuzzyScaling,
+             "model_error": ModelErrorSpec, "payload": PayloadSpec, "disturbance": DisturbanceSpec,
+             "noise": NoiseSpec, "actuator": ActuatorSpec}
 
 
 def scenario_dir():
@@ -330,6 +459,13 @@ def dump_scenario(scenario: Scenario) -> str:
     import tomli_w
 
     data = scenario.model_dump(exclude_none=True)
+    # condition sections hold only what was asked for (their other keys would not apply)
+    for section in CONDITION_SECTIONS:
+        given = getattr(scenario, section).model_dump(exclude_unset=True, exclude_none=True)
+        if given:
+            data[section] = given
+        else:
+            data.pop(section, None)
     for key in unused_keys(scenario):
         section, name = key.split(".")
         data[section].pop(name, None)

@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .conditions import MeasurementNoise, saturate
 from .control.base import Measurement
 from .errors import InputError
 from .model import FlexibleArm
@@ -87,6 +88,8 @@ def simulate_closed_loop(
     disturbance: Callable[[float], np.ndarray] | None = None,
     max_state: float = 1e4,
     engine: str = "fast",
+    tau_max: np.ndarray | None = None,
+    noise: MeasurementNoise | None = None,
 ) -> SimulationResult:
     """Simulate the plant of eq. (4)-(5) under ``controller`` tracking ``reference``.
 
@@ -116,6 +119,12 @@ def simulate_closed_loop(
     engine : {"fast", "reference"}
         How the plant evaluates D and C q' + G: compiled kernels, or the NumPy reference.
         (Controllers carry their own choice; :func:`flexjoint.simulate` sets both.)
+    tau_max : ndarray (n,), optional
+        Motor torque limits, N m: the plant receives clip(u, -tau_max, tau_max), and the stored
+        torque is the applied one.
+    noise : MeasurementNoise, optional
+        Added to what the controller measures (never to the plant state). RK4 only: sample k
+        is held over integration step k, or over control period k with sampled control.
 
     Returns
     -------
@@ -136,9 +145,20 @@ def simulate_closed_loop(
     meta = {"solver": solver.name, "engine": engine, "t_final": float(t_final), "max_state": max_state,
             "control": "continuous" if control_rate is None else f"zoh@{control_rate:g}Hz"}
 
+    if tau_max is not None:
+        tau_max = np.broadcast_to(np.asarray(tau_max, dtype=float), (n,))
+        meta["tau_max"] = tau_max.tolist()
+    if noise is not None:
+        if noise.std.size != nx:
+            raise ValueError(f"noise needs {nx} standard deviations (q, q', theta, theta'), got {noise.std.size}")
+        meta["noise_seed"] = int(noise.seed)
+    sensed = [np.zeros(nx)]  # the current noise sample, set by the integrator loop
+
     def control(t, s):
-        q, dq, th, dth = split_state(s[:nx], n)
-        return controller(t, Measurement(q, dq, th, dth), reference(t), s[nx:])
+        x = s[:nx] if noise is None else s[:nx] + sensed[0]
+        q, dq, th, dth = split_state(x, n)
+        u, dz = controller(t, Measurement(q, dq, th, dth), reference(t), s[nx:])
+        return saturate(u, tau_max), dz
 
     def plant(t, s, u):
         return flexible_dynamics(arm, s[:nx], u, None if disturbance is None else disturbance(t), terms)
@@ -150,10 +170,13 @@ def simulate_closed_loop(
     start = time.perf_counter()
     with np.errstate(all="ignore"):
         if isinstance(solver, RK4):
-            out = _run_rk4(arm, solver.dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta)
+            out = _run_rk4(arm, solver.dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state,
+                           meta, noise, sensed)
         else:
             if control_rate is not None:
                 raise InputError("simulation.control_rate", "sampled control needs simulation.solver = \"rk4\"")
+            if noise is not None:
+                raise InputError("noise", "measurement noise needs simulation.solver = \"rk4\" (one sample per step)")
             out = _run_adaptive(solver, t_final, s0, rhs, output_dt, nx, max_state, meta)
     meta["wall_time"] = time.perf_counter() - start
     t, s, tau, status = out
@@ -188,7 +211,8 @@ def _bad(s: np.ndarray, nx: int, max_state: float) -> str | None:
     return None
 
 
-def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta):
+def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta,
+             noise=None, sensed=None):
     bound, omega = rk4_step_bound(arm, s0[: arm.n])
     if dt > bound:
         raise InputError(
@@ -218,6 +242,8 @@ def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt,
     step_fn = rhs if hold is None else held_rhs
     for k in range(steps + 1):
         t = k * dt
+        if noise is not None and (hold is None or k % hold == 0):
+            sensed[0] = noise.sample(k if hold is None else k // hold)
         if hold is not None and k % hold == 0:
             u_held, dz_held = control(t, s)
         k1, u = step_fn(t, s)

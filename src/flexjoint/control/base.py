@@ -22,11 +22,17 @@ class Measurement(NamedTuple):
 
 
 class RefSample(NamedTuple):
-    """Desired link motion at one instant: q_ref and its derivatives, each shape (n,)."""
+    """Desired link motion at one instant: q_ref and its first four derivatives, each (n,).
+
+    The 3rd and 4th derivatives are needed only by the exact linearisation of Spong (1987); a
+    reference that cannot give them leaves them ``None``.
+    """
 
     q: np.ndarray
     dq: np.ndarray
     ddq: np.ndarray
+    d3q: np.ndarray | None = None
+    d4q: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fuzzy import FuzzyBasis
-from .adaptive_fuzzy import adaptive_fuzzy_law
+from .adaptive_fuzzy import adaptive_fuzzy_law, check_robust_options, robust_update
 from .base import Composable, Measurement, RefSample
 from .lyapunov import lyapunov_p
 
@@ -50,6 +50,11 @@ class FlexibilityCompensator(Composable):
         Membership functions and input scaling.
     f0 : float or array_like, shape (n, 9)
         Initial weights.
+    leakage : float
+        sigma-modification rate in 1/s; 0 (default) keeps law (35) exact.
+    bound : float
+        Projection radius of each joint's weight vector; inf (default) keeps law (35) exact.
+        See :func:`flexjoint.control.adaptive_fuzzy.robust_update`.
     """
 
     r: np.ndarray
@@ -59,6 +64,8 @@ class FlexibilityCompensator(Composable):
     q_lyap: np.ndarray = field(default_factory=lambda: np.eye(2))
     fuzzy: FuzzyBasis = field(default_factory=FuzzyBasis)
     f0: np.ndarray | float = 0.0
+    leakage: float = 0.0
+    bound: float = np.inf
     name: str = "compensator"
     decentralized: bool = True
 
@@ -68,6 +75,9 @@ class FlexibilityCompensator(Composable):
         object.__setattr__(self, "gamma", _per_joint(self.gamma, r.size, "controller.gamma"))
         object.__setattr__(self, "f0", _initial_weights(self.f0, r.size, "controller.f0"))
         object.__setattr__(self, "p", lyapunov_p(self.k1, self.k2, self.q_lyap))
+        leakage, bound = check_robust_options(self.leakage, self.bound)
+        object.__setattr__(self, "leakage", leakage)
+        object.__setattr__(self, "bound", bound)
 
     @property
     def n(self) -> int:
@@ -84,7 +94,7 @@ class FlexibilityCompensator(Composable):
         delta = y.theta - y.q / self.r
         ddelta = y.dtheta - y.dq / self.r
         u, update = adaptive_fuzzy_law(z, delta, ddelta, self.fuzzy, self.p, self.gamma)
-        return u, -update
+        return u, robust_update(z, -update, self.leakage, self.bound)
 
     def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
         return {"f_hat": z.reshape(z.shape[:-1] + (self.n, 9))}

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..fuzzy import FuzzyBasis
-from .adaptive_fuzzy import adaptive_fuzzy_law
+from .adaptive_fuzzy import adaptive_fuzzy_law, check_robust_options, robust_update
 from .base import Composable, Measurement, RefSample
 from .compensator import _initial_weights, _per_joint
 from .lyapunov import lyapunov_p
@@ -34,6 +34,10 @@ class DecentralizedAdaptiveFuzzy(Composable):
         Initial weights.
     n_joints : int
         Number of joints; needed when ``alpha`` is a scalar.
+    leakage : float
+        sigma-modification rate in 1/s; 0 (default) keeps law (55) exact.
+    bound : float
+        Projection radius of each joint's weight vector; inf (default) keeps law (55) exact.
     """
 
     alpha: np.ndarray
@@ -43,6 +47,8 @@ class DecentralizedAdaptiveFuzzy(Composable):
     fuzzy: FuzzyBasis = field(default_factory=FuzzyBasis)
     y0: np.ndarray | float = 0.0
     n_joints: int = 0
+    leakage: float = 0.0
+    bound: float = np.inf
     name: str = "DAFC"
     decentralized: bool = True
 
@@ -54,6 +60,9 @@ class DecentralizedAdaptiveFuzzy(Composable):
         object.__setattr__(self, "alpha", _per_joint(self.alpha, n, "controller.alpha"))
         object.__setattr__(self, "y0", _initial_weights(self.y0, n, "controller.y0"))
         object.__setattr__(self, "p", lyapunov_p(self.k1, self.k2, self.q_lyap))
+        leakage, bound = check_robust_options(self.leakage, self.bound)
+        object.__setattr__(self, "leakage", leakage)
+        object.__setattr__(self, "bound", bound)
 
     @property
     def n(self) -> int:
@@ -67,7 +76,8 @@ class DecentralizedAdaptiveFuzzy(Composable):
         return self.y0.reshape(-1).copy()
 
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
-        return adaptive_fuzzy_law(z, ref.q - y.q, ref.dq - y.dq, self.fuzzy, self.p, self.alpha)
+        u, update = adaptive_fuzzy_law(z, ref.q - y.q, ref.dq - y.dq, self.fuzzy, self.p, self.alpha)
+        return u, robust_update(z, update, self.leakage, self.bound)
 
     def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
         return {"y_hat": z.reshape(z.shape[:-1] + (self.n, 9))}

@@ -1,0 +1,163 @@
+"""Controllers x conditions: run the matrix, tabulate and plot it.
+
+``compare("paper-sim1", ["fl-comp", "efl"], ["nominal", "noise"], out)`` runs every pair on the
+scenario's arm, reference and integrator, with the controller table replaced by the named
+controller (``matrix/controllers.toml``) and the named condition's overrides
+(``matrix/conditions.toml``) applied. A run that diverges is a row with its status; the others
+still run.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .errors import InputError
+from .scenario import load_scenario
+
+#: Samples kept per run for the overlay figures.
+TRACE_POINTS = 2000
+
+
+def _table(name: str) -> dict[str, dict]:
+    return tomllib.loads((resources.files("flexjoint") / "matrix" / f"{name}.toml").read_text())
+
+
+def controllers() -> dict[str, dict]:
+    """Named controllers: ``{name: {"description": ..., "kind": ..., gains...}}``."""
+    return _table("controllers")
+
+
+def conditions() -> dict[str, dict]:
+    """Named conditions: ``{name: {"description": ..., "set": {dotted key: value}}}``."""
+    return _table("conditions")
+
+
+def select(given: str | list[str] | None, table: dict, label: str, default: list[str]) -> list[str]:
+    """Resolve a comma-separated selection (``all`` = every entry) against a named table."""
+    if given is None or given == "" or given == []:
+        return list(default)
+    names = [g.strip() for g in (given.split(",") if isinstance(given, str) else given) if g.strip()]
+    if "all" in names:
+        return list(table)
+    unknown = [g for g in names if g not in table]
+    if unknown:
+        raise InputError(label, f"unknown name {unknown[0]!r}; choose from all, {', '.join(table)}")
+    return list(dict.fromkeys(names))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One cell of the matrix: what to run."""
+
+    scenario: str
+    controller: str
+    condition: str
+    overrides: tuple  # ((dotted key, value), ...), applied in order
+
+
+def plan(scenario: str, controller_names: list[str], condition_names: list[str],
+         overrides: dict[str, Any] | None = None) -> list[Run]:
+    """The runs of the matrix, each validated now (bad input fails before anything runs)."""
+    ctrl_table, cond_table = controllers(), conditions()
+    runs = []
+    for cond in condition_names:
+        for ctrl in controller_names:
+            table = {k: v for k, v in ctrl_table[ctrl].items() if k != "description"}
+            items = (("controller", table),) + tuple(cond_table[cond].get("set", {}).items())
+            items += tuple((overrides or {}).items())
+            run = Run(scenario, ctrl, cond, items)
+            try:
+                _load(run)
+            except InputError as exc:
+                raise InputError(exc.field, f"{exc.problem} (in controller {ctrl!r} under condition {cond!r})") from None
+            runs.append(run)
+    return runs
+
+
+def _load(run: Run):
+    return load_scenario(run.scenario, dict(run.overrides))
+
+
+def execute(run: Run) -> dict:
+    """Simulate one cell and reduce it to its row and a short trace for the figures."""
+    from .api import simulate
+
+    result = simulate(_load(run))
+    m = result.metrics
+    step = max(1, result.t.size // TRACE_POINTS)
+    return {
+        "controller": run.controller, "condition": run.condition, "mise": m["mise"],
+        "max_abs_error": m["max_abs_error"], "max_abs_torque": m["max_abs_torque"], "status": result.status,
+        "wall_time": result.meta["wall_time"], "t": result.t[::step],
+        "e_norm": np.linalg.norm(result.e, axis=1)[::step], "tau_norm": np.abs(result.tau).max(axis=1)[::step],
+    }
+
+
+def run_matrix(runs: list[Run], jobs: int = 1, echo: Callable[[str], None] | None = None) -> list[dict]:
+    """Execute the runs (``jobs`` processes); rows come back in plan order."""
+    def report(row):
+        if echo:
+            echo(f"  {row['controller']:16s} {row['condition']:12s} {_mise_text(row)}  ({row['wall_time']:.1f} s)")
+
+    if jobs <= 1 or len(runs) == 1:
+        rows = []
+        for run in runs:
+            rows.append(execute(run))
+            report(rows[-1])
+        return rows
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = [pool.submit(execute, run) for run in runs]
+        rows = []
+        for f in futures:
+            rows.append(f.result())
+            report(rows[-1])
+        return rows
+
+
+def _mise_text(row: dict) -> str:
+    return f"MISE {row['mise']:.3e}" if row["status"] == "ok" else row["status"]
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    """``comparison.csv``: one row per run."""
+    n = len(rows[0]["max_abs_error"])
+    head = ["controller", "condition", "mise"] + [f"max_abs_e_{j + 1}" for j in range(n)]
+    head += [f"max_abs_tau_{j + 1}" for j in range(n)] + ["status", "wall_time"]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(head)
+        for r in rows:
+            w.writerow([r["controller"], r["condition"], f"{r['mise']:.6e}"] + [f"{v:.6e}" for v in r["max_abs_error"]]
+                       + [f"{v:.6e}" for v in r["max_abs_torque"]] + [r["status"], f"{r['wall_time']:.3f}"])
+    os.replace(tmp, path)
+
+
+def compare(scenario: str, controller_names: list[str], condition_names: list[str], out: Path,
+            overrides: dict[str, Any] | None = None, jobs: int = 1, report: Path | None = None,
+            title: str | None = None, echo: Callable[[str], None] | None = None) -> Path:
+    """Run the matrix and write ``comparison.csv``, the figures and the markdown report.
+
+    Returns the path of the report (``out/COMPARISON.md`` unless ``report`` is given).
+    """
+    from .compare_report import write_report
+
+    runs = plan(scenario, controller_names, condition_names, overrides)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if echo:
+        echo(f"{len(runs)} runs: {len(controller_names)} controllers x {len(condition_names)} conditions, {jobs} process(es)")
+    rows = run_matrix(runs, jobs, echo)
+    write_csv(rows, out / "comparison.csv")
+    report = Path(report) if report else out / "COMPARISON.md"
+    write_report(rows, scenario, controller_names, condition_names, overrides or {}, out, report, title)
+    return report

@@ -1,0 +1,162 @@
+"""The markdown report and figures of a comparison (:mod:`flexjoint.compare`)."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROBUST_SUFFIXES = ("sigma", "proj")
+
+
+def _ok(row: dict) -> bool:
+    return row["status"] == "ok"
+
+
+def _cell(row: dict) -> str:
+    if _ok(row):
+        return f"{row['mise']:.2e}"
+    return "diverged" + (f" ({row['status'].split('at ')[1].split(' (')[0]})" if "at t=" in row["status"] else "")
+
+
+def _grid(rows: list[dict]) -> dict[tuple[str, str], dict]:
+    return {(r["controller"], r["condition"]): r for r in rows}
+
+
+def overlay_figure(rows: list[dict], condition: str, path: Path) -> None:
+    """Tracking-error norm and peak motor torque over time, one line per controller."""
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
+    for row in rows:
+        label = row["controller"] + ("" if _ok(row) else " (diverged)")
+        line, = ax_e.semilogy(row["t"], np.maximum(row["e_norm"], 1e-12), lw=1, label=label)
+        ax_u.plot(row["t"], row["tau_norm"], lw=1, color=line.get_color())
+        if not _ok(row) and row["t"].size:
+            ax_e.plot(row["t"][-1], max(row["e_norm"][-1], 1e-12), "x", color=line.get_color(), ms=8)
+    ax_e.set(ylabel="|e| (rad)", title=f"Tracking error and motor torque: {condition}")
+    ax_u.set(xlabel="time (s)", ylabel="max_j |tau_m,j| (N m)")
+    top = [np.percentile(r["tau_norm"], 99) for r in rows if r["tau_norm"].size]
+    if top:
+        ax_u.set_ylim(0, 1.2 * max(min(top) * 20, np.median(top) * 3))
+    for ax in (ax_e, ax_u):
+        ax.grid(alpha=0.3)
+    ax_e.legend(fontsize=7, ncol=3)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def mise_map(rows: list[dict], ctrl_names: list[str], cond_names: list[str], path: Path) -> None:
+    """log10 MISE over controllers x conditions; diverged cells are marked, not dropped."""
+    grid = _grid(rows)
+    values = np.full((len(ctrl_names), len(cond_names)), np.nan)
+    for i, c in enumerate(ctrl_names):
+        for j, k in enumerate(cond_names):
+            r = grid[(c, k)]
+            if _ok(r) and r["mise"] > 0:
+                values[i, j] = math.log10(r["mise"])
+    fig, ax = plt.subplots(figsize=(max(5.0, 2.5 + 0.75 * len(cond_names)), max(3.0, 1.5 + 0.42 * len(ctrl_names))),
+                           layout="constrained")
+    cmap = matplotlib.colormaps["viridis"].copy()
+    cmap.set_bad("lightgrey")
+    im = ax.imshow(np.ma.masked_invalid(values), cmap=cmap, aspect="auto")
+    for i in range(len(ctrl_names)):
+        for j in range(len(cond_names)):
+            text = "div" if np.isnan(values[i, j]) else f"{values[i, j]:.1f}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="crimson" if text == "div" else "white")
+    ax.set_xticks(range(len(cond_names)), cond_names, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(len(ctrl_names)), ctrl_names, fontsize=8)
+    fig.colorbar(im, ax=ax, label="log10 MISE (rad^2); grey = diverged")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def findings(rows: list[dict], ctrl_names: list[str], cond_names: list[str]) -> list[str]:
+    """Plain statements read off the matrix: who stays stable where, who wins, at what torque,
+    and whether the robust variants rescue their base scheme."""
+    grid = _grid(rows)
+    out = []
+    for c in ctrl_names:
+        bad = [k for k in cond_names if not _ok(grid[(c, k)])]
+        text = f"**{c}** stays stable in {len(cond_names) - len(bad)}/{len(cond_names)} conditions"
+        out.append(text + (f"; it diverges under {', '.join(bad)}." if bad else "."))
+    for k in cond_names:
+        good = [grid[(c, k)] for c in ctrl_names if _ok(grid[(c, k)])]
+        if not good:
+            out.append(f"Under **{k}** every controller diverges.")
+            continue
+        best = min(good, key=lambda r: r["mise"])
+        out.append(f"Under **{k}** the lowest MISE is **{best['controller']}** ({best['mise']:.2e} rad^2) at a peak "
+                   f"|tau_m| of {max(best['max_abs_torque']):.2f} N m.")
+    for c in ctrl_names:
+        base, _, suffix = c.rpartition("-")
+        if suffix not in ROBUST_SUFFIXES or base not in ctrl_names:
+            continue
+        rescued = [k for k in cond_names if not _ok(grid[(base, k)]) and _ok(grid[(c, k)])]
+        both = [k for k in cond_names if not _ok(grid[(base, k)]) and not _ok(grid[(c, k)])]
+        lost = [k for k in cond_names if _ok(grid[(base, k)]) and not _ok(grid[(c, k)])]
+        ratios = [grid[(c, k)]["mise"] / grid[(base, k)]["mise"] for k in cond_names
+                  if _ok(grid[(base, k)]) and _ok(grid[(c, k)]) and grid[(base, k)]["mise"] > 0]
+        text = f"**{c}** against {base}: "
+        text += f"rescues {', '.join(rescued)}; " if rescued else "rescues no condition; "
+        text += f"both diverge under {', '.join(both)}; " if both else ""
+        text += f"it newly diverges under {', '.join(lost)}; " if lost else ""
+        if ratios:
+            text += f"where both run, its MISE is {min(ratios):.2g}x to {max(ratios):.2g}x the base's."
+        out.append(text.rstrip("; ") + ("" if text.endswith(".") else "."))
+    return out
+
+
+def _joint_list(values) -> str:
+    return ", ".join(f"{v:.3g}" for v in values)
+
+
+def write_report(rows: list[dict], scenario: str, ctrl_names: list[str], cond_names: list[str], overrides: dict,
+                 out: Path, report: Path, title: str | None = None) -> None:
+    """Write the figures under ``out/figures`` and the markdown at ``report``."""
+    from .compare import conditions, controllers
+
+    figures = Path(out) / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    grid = _grid(rows)
+    for k in cond_names:
+        overlay_figure([grid[(c, k)] for c in ctrl_names], k, figures / f"overlay-{k}.png")
+    mise_map(rows, ctrl_names, cond_names, figures / "mise-map.png")
+    rel = lambda p: os.path.relpath(p, Path(report).parent).replace(os.sep, "/")  # noqa: E731
+    ctrl_table, cond_table = controllers(), conditions()
+    cmd = (f"flexjoint compare {scenario} --controllers {','.join(ctrl_names)} --conditions {','.join(cond_names)}"
+           + "".join(f" --set {k}={v}" for k, v in overrides.items()) + f" --out {out}")
+    lines = [f"# {title or f'Comparison on {scenario}'}", "",
+             f"Generated by `{cmd}" + (f" --report {report}" if Path(report) != Path(out) / "COMPARISON.md" else "")
+             + (f" --title {title!r}" if title else "") + "`.",
+             "Rows of every run are in `comparison.csv`. MISE is eq. (64) over the whole horizon (rad^2);",
+             "a diverged run shows the time the simulation stopped.", "", "## Findings", ""]
+    lines += [f"- {f}" for f in findings(rows, ctrl_names, cond_names)]
+    lines += ["", "## MISE (rad^2)", "", "| controller | " + " | ".join(cond_names) + " |",
+              "|---|" + "---|" * len(cond_names)]
+    for c in ctrl_names:
+        lines.append(f"| {c} | " + " | ".join(_cell(grid[(c, k)]) for k in cond_names) + " |")
+    lines += ["", "## Peak motor torque max_j |tau_m,j| (N m)", "", "| controller | " + " | ".join(cond_names) + " |",
+              "|---|" + "---|" * len(cond_names)]
+    for c in ctrl_names:
+        lines.append(f"| {c} | " + " | ".join(f"{max(grid[(c, k)]['max_abs_torque']):.2f}" for k in cond_names) + " |")
+    lines += ["", f"![log10 MISE]({rel(figures / 'mise-map.png')})", "", "## Controllers", ""]
+    lines += [f"- **{c}**: {ctrl_table[c]['description']}" for c in ctrl_names]
+    lines += ["", "## Conditions", ""]
+    lines += [f"- **{k}**: {cond_table[k]['description']}" for k in cond_names]
+    lines += ["", "## Every run", "", "| controller | condition | MISE | max abs e per joint (rad) | "
+              "max abs tau_m per joint (N m) | status |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['controller']} | {r['condition']} | {r['mise']:.3e} | {_joint_list(r['max_abs_error'])} | "
+                     f"{_joint_list(r['max_abs_torque'])} | {r['status']} |")
+    lines += ["", "## Tracking error and torque, per condition", ""]
+    for k in cond_names:
+        lines += [f"### {k}", "", f"![{k}]({rel(figures / f'overlay-{k}.png')})", ""]
+    tmp = Path(report).with_name(Path(report).name + ".tmp")
+    Path(report).parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, report)

@@ -1,0 +1,77 @@
+"""Composite control from the singular-perturbation model of the flexible-joint arm.
+
+Source: M. W. Spong, K. Khorasani and P. V. Kokotovic, "An integral manifold approach to the
+feedback control of flexible joint robots", IEEE J. Robotics and Automation 3(4), 1987,
+pp. 291-300.
+
+With the stiffness written K = k / eps^2, the arm splits into a slow subsystem (the rigid arm
+with reflected rotor inertia, the K -> infinity limit of eq. (4)-(5)) and a fast subsystem, the
+joint deflection z = K (r theta - q). The composite control is u = u_s + u_f:
+
+- u_s, the slow part: computed torque on the rigid model, which in motor units is exactly the
+  paper's eq. (17) (:class:`~flexjoint.control.feedback_linearization.FeedbackLinearization`);
+- u_f, the fast part, damps the deflection rate: in link units u_f = K_v (q' - r theta'),
+  so tau_m = u_s + r K_v (q' - r theta').
+
+Without u_f the fast subsystem is only marginally stable (the joint resonance is undamped but
+for the motor's B); K_v makes it exponentially stable, and the slow part's tracking holds up to
+O(eps) (Tikhonov's theorem). This is the zeroth-order (uncorrected) composite law of the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..dynamics import mass_and_bias
+from ..model import FlexibleArm
+from .base import Composable, Measurement, RefSample
+from .feedback_linearization import FeedbackLinearization
+from .gains import per_joint_gain
+
+
+@dataclass(frozen=True)
+class CompositeSingularPerturbation(Composable):
+    """u = (eq. 17 computed torque, the slow part) + r K_v (q' - r theta') (the fast part).
+
+    Parameters
+    ----------
+    model : FlexibleArm
+        The controller's model.
+    kp, kd : float or array_like
+        Gains of the slow computed-torque part (as in eq. 17).
+    kv : float or array_like
+        Deflection-rate damping of the fast part, N m s/rad (link side).
+    terms : callable
+        ``terms(rigid, q, dq) -> (D, C q' + G)`` for the slow part.
+    """
+
+    model: FlexibleArm
+    kp: np.ndarray
+    kd: np.ndarray
+    kv: np.ndarray
+    terms: Callable = mass_and_bias
+    name: str = "SP"
+    state_size: int = 0
+    decentralized: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kv", per_joint_gain(self.kv, self.model.n, "controller.kv", allow_zero=True))
+        object.__setattr__(self, "slow", FeedbackLinearization(self.model, self.kp, self.kd, self.terms))
+
+    @property
+    def n(self) -> int:
+        return self.model.n
+
+    def init(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
+        r = self.model.drive.r
+        u_slow, _ = self.slow(t, y, ref, z)
+        return u_slow + r * self.kv * (y.dq - r * y.dtheta), np.zeros(0)
+
+    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        return {}
