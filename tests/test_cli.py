@@ -57,6 +57,32 @@ BAD = [
     (["run", "paper-sim1", "--set", "controller.kind=pid"], "controller.kind: 'pid' is not valid"),
     (["run", "paper-sim1", "--set", "arm.links.4.mass=1"], "arm.links: has 3 entries"),
     (["run", "paper-sim1", "--set", "simulation.solver=euler"], "simulation.solver: Input should be"),
+    # references, robust options, conditions
+    (["run", "paper-sim1", "--set", "reference.frequency=1"], "reference.frequency does not apply to kind = 'cubic'"),
+    (["run", "paper-sim1", "--set", "reference.kind=sine"], "reference.amplitude is required"),
+    (["run", "paper-sim1", "--set", "disturbance.kind=step", "--set", "disturbance.frequency=2"],
+     "disturbance.frequency does not apply to kind = 'step'"),
+    (["run", "paper-sim1", "--set", "payload.com=[0, 0, 0.1]"], "payload.com is set but payload.mass = 0"),
+    (["run", "paper-sim1", "--set", "noise.seed=3"], "noise.seed is set but every noise level is 0"),
+    (["run", "paper-sim1", "--set", "controller.kind=fl+sp"], "combines fl and sp"),
+    (["run", "paper-sim1", "--set", "controller.kind=pd", "--set", "controller.kp=100"],
+     "controller.kp: is used only by the fl or sp part"),
+    (["run", "paper-sim1", "--set", "noise.q=1e-4", "--set", "simulation.solver=DOP853", "--set", "simulation.t_final=0.01"],
+     "noise: measurement noise needs simulation.solver"),
+    (["run", "paper-sim1", "--set", "actuator.tau_max=0"], "actuator.tau_max: Input should be greater than 0"),
+    (["run", "paper-sim1", "--set", "model_error.mass=[1.0, 1.2]"], "model_error.mass: needs 1 or 3 values"),
+    (["run", "paper-sim1", "--set", "controller.kind=efl", "--set", "controller.efl_poles=[-1, -2, 3, -4]"],
+     "controller.efl_poles: needs 4 real negative poles"),
+    (["run", "paper-sim1", "--set", "controller.sigma_mod=-1"], "controller.sigma_mod: Input should be greater than or equal to 0"),
+    (["run", "paper-sim1", "--set", "disturbance.kind=gust"], "disturbance.kind: Input should be"),
+    # compare
+    (["compare", "paper-sim1", "--controllers", "fl,nope", "--out", "x"], "--controllers: unknown name 'nope'"),
+    (["compare", "paper-sim1", "--controllers", "fl", "--conditions", "storm", "--out", "x"],
+     "--conditions: unknown name 'storm'"),
+    (["compare", "paper-sim1", "--controllers", "fl", "--set", "drive.KK=1", "--out", "x"], "drive.KK: unknown key"),
+    (["compare", "paper-sim1", "--controllers", "pd", "--set", "controller.kp=1", "--out", "x"],
+     "controller.kp: is used only by the fl or sp part"),
+    (["compare", "nope", "--controllers", "fl", "--out", "x"], "scenario: unknown scenario"),
 ]
 
 

@@ -6,12 +6,13 @@ import pytest
 from flexjoint import dynamics, presets
 from flexjoint.control import (
     CompositeSingularPerturbation,
+    Controller,
     DecentralizedAdaptiveFuzzy,
     ExactLinearization,
     FeedbackLinearization,
     FlexibilityCompensator,
-    PDGravity,
     Measurement,
+    PDGravity,
     RefSample,
     Sum,
     error_dynamics_matrix,
@@ -132,6 +133,7 @@ def test_gains_are_configurable():
 @pytest.mark.parametrize("name", list(registry()))
 def test_generic_controller_contract(name):
     ctrl = registry()[name]
+    assert isinstance(ctrl, Controller) and ctrl.n == 3
     rng = np.random.default_rng(7)
     y, ref = _state(rng)
     z = ctrl.init() + rng.normal(size=ctrl.state_size)
@@ -210,3 +212,12 @@ def test_bad_gains_are_input_errors():
         FlexibilityCompensator(ARM.drive.r, [1.0, 2.0])
     with pytest.raises(ValueError, match="controller.kp"):
         FeedbackLinearization(ARM, -1.0, 5.0)
+
+
+@pytest.mark.parametrize("pair", [("fl", "fl-fast"), ("sp", "sp-fast"), ("efl", "efl-fast")])
+def test_engines_agree_for_model_based_controllers(pair):
+    reg = registry()
+    y, ref = _state(np.random.default_rng(13))
+    a = reg[pair[0]](0.0, y, ref, np.zeros(0))[0]
+    b = reg[pair[1]](0.0, y, ref, np.zeros(0))[0]
+    np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)

@@ -197,3 +197,39 @@ def test_preload_and_initial_angles():
     np.testing.assert_allclose(res.q[0], [0.0, 0.1, -0.1])
     with pytest.raises(InputError, match="initial.q"):
         load_scenario("paper-sim1", {"initial.q": [0.0, 0.1]})
+
+
+@pytest.mark.parametrize("kind,params", [
+    ("quintic", {"reference.q1": 0.5, "reference.duration": 2.0}),
+    ("septic", {"reference.q0": [0.1, 0.2, 0.3]}),
+    ("sine", {"reference.amplitude": 0.2, "reference.frequency": 0.5, "reference.offset": [0.0, 0.3, -0.2]}),
+])
+def test_reference_kinds_from_scenarios(kind, params, tmp_path):
+    from flexjoint.scenario import dump_scenario
+
+    sc = load_scenario("paper-sim1", {"reference.kind": kind, **params})
+    _, _, ref = build(sc)
+    assert type(ref).__name__ == {"quintic": "Quintic", "septic": "Septic", "sine": "Sinusoid"}[kind]
+    sample = ref(0.7)
+    assert sample.d4q is not None and sample.q.shape == (3,)
+    path = tmp_path / "s.toml"
+    path.write_text(dump_scenario(sc))
+    assert load_scenario(path).reference == sc.reference  # the resolved file round-trips
+
+
+def test_conditions_round_trip_through_the_resolved_file(tmp_path):
+    from flexjoint.scenario import dump_scenario
+
+    sc = load_scenario("paper-sim1", {"payload.mass": 1.5, "disturbance.kind": "sine", "disturbance.amplitude": 2.0,
+                                      "noise.q": 1e-4, "noise.seed": 7, "actuator.tau_max": 8.0,
+                                      "model_error.mass": 1.2, "controller.sigma_mod": 0.5})
+    text = dump_scenario(sc)
+    assert "[payload]" in text and "[noise]" in text and "seed = 7" in text
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    again = load_scenario(path)
+    for section in ("payload", "disturbance", "noise", "actuator", "model_error", "controller"):
+        assert getattr(again, section) == getattr(sc, section)
+    assert "seed = 0" in dump_scenario(load_scenario("paper-sim1", {"noise.dq": 1e-3}))  # the default, written
+    plain = dump_scenario(load_scenario("paper-sim1"))
+    assert "[payload]" not in plain and "[noise]" not in plain  # off conditions are not written

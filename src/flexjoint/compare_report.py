@@ -61,8 +61,7 @@ def mise_map(rows: list[dict], ctrl_names: list[str], cond_names: list[str], pat
                 values[i, j] = math.log10(r["mise"])
     fig, ax = plt.subplots(figsize=(max(5.0, 2.5 + 0.75 * len(cond_names)), max(3.0, 1.5 + 0.42 * len(ctrl_names))),
                            layout="constrained")
-    cmap = matplotlib.colormaps["viridis"].copy()
-    cmap.set_bad("lightgrey")
+    cmap = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
     im = ax.imshow(np.ma.masked_invalid(values), cmap=cmap, aspect="auto")
     for i in range(len(ctrl_names)):
         for j in range(len(cond_names)):

@@ -16,7 +16,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .errors import InputError
 
@@ -462,6 +469,8 @@ def dump_scenario(scenario: Scenario) -> str:
     # condition sections hold only what was asked for (their other keys would not apply)
     for section in CONDITION_SECTIONS:
         given = getattr(scenario, section).model_dump(exclude_unset=True, exclude_none=True)
+        if section == "noise" and scenario.noise.active:
+            given["seed"] = scenario.noise.seed  # the seed a noisy run used is always written
         if given:
             data[section] = given
         else:

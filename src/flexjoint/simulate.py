@@ -169,7 +169,16 @@ def simulate_closed_loop(
 
     start = time.perf_counter()
     with np.errstate(all="ignore"):
-        if isinstance(solver, RK4):
+        compiled = None
+        if isinstance(solver, RK4) and engine == "fast":
+            from .fused import plan
+
+            compiled = plan(arm, controller, reference, disturbance)
+        meta["loop"] = "compiled" if compiled is not None else "python"
+        if compiled is not None:
+            out = _run_compiled(compiled, arm, solver.dt, t_final, s0, control_rate, output_dt, max_state, meta,
+                                noise, tau_max)
+        elif isinstance(solver, RK4):
             out = _run_rk4(arm, solver.dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state,
                            meta, noise, sensed)
         else:
@@ -179,11 +188,14 @@ def simulate_closed_loop(
                 raise InputError("noise", "measurement noise needs simulation.solver = \"rk4\" (one sample per step)")
             out = _run_adaptive(solver, t_final, s0, rhs, output_dt, nx, max_state, meta)
     meta["wall_time"] = time.perf_counter() - start
-    t, s, tau, status = out
+    t, s, tau, status = out[:4]
     meta["status"] = status
-    refs = [reference(ti) for ti in t]
-    q_ref = np.array([r.q for r in refs]).reshape(len(t), n)
-    dq_ref = np.array([r.dq for r in refs]).reshape(len(t), n)
+    if len(out) > 4:  # the compiled loop evaluates the reference itself
+        q_ref, dq_ref = out[4], out[5]
+    else:
+        refs = [reference(ti) for ti in t]
+        q_ref = np.array([r.q for r in refs]).reshape(len(t), n)
+        dq_ref = np.array([r.dq for r in refs]).reshape(len(t), n)
     return SimulationResult(t=t, x=s[:, :nx], z=s[:, nx:], tau=tau, q_ref=q_ref, dq_ref=dq_ref,
                             weights=controller.unpack(s[:, nx:]), status=status, meta=meta)
 
@@ -211,8 +223,8 @@ def _bad(s: np.ndarray, nx: int, max_state: float) -> str | None:
     return None
 
 
-def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta,
-             noise=None, sensed=None):
+def _rk4_grid(arm, dt, t_final, s0, control_rate, output_dt, meta) -> tuple[int, int, int | None]:
+    """Check the step against the stability bound; (steps, output every, control hold or None)."""
     bound, omega = rk4_step_bound(arm, s0[: arm.n])
     if dt > bound:
         raise InputError(
@@ -226,6 +238,26 @@ def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt,
     every = 1 if output_dt is None else _check_multiple(output_dt, dt, "simulation.output_dt")
     hold = None if control_rate is None else _check_multiple(1.0 / control_rate, dt, "simulation.control_rate (its period)")
     meta.update(dt=dt, stability_bound=bound, omega_max=omega)
+    return steps, every, hold
+
+
+def _run_compiled(compiled, arm, dt, t_final, s0, control_rate, output_dt, max_state, meta, noise, tau_max):
+    from .fused import run_fused
+
+    steps, every, hold = _rk4_grid(arm, dt, t_final, s0, control_rate, output_dt, meta)
+    t, s, tau, q_ref, dq_ref, k, code, peak = run_fused(compiled, s0, dt, steps, every, hold or 0, max_state, noise,
+                                                        tau_max, arm.n)
+    meta["steps"] = k
+    status = "ok"
+    if code:
+        reason = "non-finite state" if code == 1 else f"|state| = {peak:.3g} > max_state = {max_state:g}"
+        status = f"diverged at t={k * dt + dt:.4g} s ({reason})"
+    return t, s, tau, status, q_ref, dq_ref
+
+
+def _run_rk4(arm, dt, t_final, s0, rhs, control, plant, control_rate, output_dt, nx, max_state, meta,
+             noise=None, sensed=None):
+    steps, every, hold = _rk4_grid(arm, dt, t_final, s0, control_rate, output_dt, meta)
     n_out = steps // every + 1
     ts = np.empty(n_out)
     ss = np.empty((n_out, s0.size))

@@ -1,0 +1,60 @@
+"""flexjoint compare: the controllers x conditions matrix, its table, report and figures."""
+
+import csv
+
+import pytest
+from click.testing import CliRunner
+
+from flexjoint.cli import main
+from flexjoint.compare import compare, conditions, controllers, plan, select
+from flexjoint.errors import InputError
+
+
+def test_every_named_controller_and_condition_validates():
+    """Each controller under each condition is a valid scenario (checked before anything runs)."""
+    runs = plan("paper-sim1", list(controllers()), list(conditions()))
+    assert len(runs) == len(controllers()) * len(conditions())
+
+
+def test_select():
+    assert select("all", controllers(), "--controllers", []) == list(controllers())
+    assert select(None, conditions(), "--conditions", ["nominal"]) == ["nominal"]
+    assert select("fl, efl,fl", controllers(), "--controllers", []) == ["fl", "efl"]
+    with pytest.raises(InputError, match="--conditions: unknown name 'windy'"):
+        select("nominal,windy", conditions(), "--conditions", [])
+
+
+def test_matrix_with_a_diverging_run(tmp_path):
+    report = compare("paper-sim1", ["fl", "dafc-comp"], ["nominal", "noise"], tmp_path,
+                     overrides={"simulation.t_final": 0.3}, jobs=2)
+    with open(tmp_path / "comparison.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["controller"], r["condition"]) for r in rows] == [
+        ("fl", "nominal"), ("dafc-comp", "nominal"), ("fl", "noise"), ("dafc-comp", "noise")]
+    assert set(rows[0]) >= {"mise", "max_abs_e_1", "max_abs_e_3", "max_abs_tau_1", "max_abs_tau_3", "status"}
+    by = {(r["controller"], r["condition"]): r for r in rows}
+    assert by[("fl", "nominal")]["status"] == "ok" and float(by[("fl", "nominal")]["mise"]) < 1e-6
+    assert by[("dafc-comp", "nominal")]["status"].startswith("diverged at t=")  # recorded, the rest ran
+    assert by[("fl", "noise")]["status"] == "ok"
+    text = report.read_text()
+    assert report == tmp_path / "COMPARISON.md"
+    assert "| fl |" in text and "diverged" in text and "## Findings" in text
+    assert "**dafc-comp** stays stable in 0/2 conditions" in text
+    for name in ("overlay-nominal.png", "overlay-noise.png", "mise-map.png"):
+        assert (tmp_path / "figures" / name).stat().st_size > 1000
+        assert f"figures/{name}" in text
+
+
+def test_cli_compare_and_help(tmp_path):
+    res = CliRunner().invoke(main, ["compare", "--help"])
+    assert res.exit_code == 0
+    for name in list(controllers()) + list(conditions()) + ["all"]:
+        assert name in res.output
+    out = tmp_path / "cmp"
+    res = CliRunner().invoke(main, ["compare", "paper-sim1", "--controllers", "sp", "--out", str(out), "--jobs", "1",
+                                    "--set", "simulation.t_final=0.2", "--report", str(tmp_path / "r.md")])
+    assert res.exit_code == 0, res.output
+    assert "sp" in res.output and "nominal" in res.output
+    text = (tmp_path / "r.md").read_text()
+    assert "](cmp/figures/overlay-nominal.png)" in text  # links relative to the report
+    assert "--report" in text and "simulation.t_final=0.2" in text
