@@ -39,7 +39,8 @@ def test_matrix_with_a_diverging_run(tmp_path):
     text = report.read_text()
     assert report == tmp_path / "COMPARISON.md"
     assert "| fl |" in text and "diverged" in text and "## Findings" in text
-    assert "**dafc-comp** stays stable in 0/2 conditions" in text
+    assert "**dafc-comp** stays stable and tracks in 0/2 conditions" in text
+    assert "The paper's scheme **dafc-comp** fails under nominal, noise." in text
     for name in ("overlay-nominal.png", "overlay-noise.png", "mise-map.png"):
         assert (tmp_path / "figures" / name).stat().st_size > 1000
         assert f"figures/{name}" in text
@@ -58,3 +59,22 @@ def test_cli_compare_and_help(tmp_path):
     text = (tmp_path / "r.md").read_text()
     assert "](cmp/figures/overlay-nominal.png)" in text  # links relative to the report
     assert "--report" in text and "simulation.t_final=0.2" in text
+
+
+def test_findings_tell_diverged_lost_and_rescued_apart():
+    from flexjoint.compare_report import findings
+
+    def row(c, k, status="ok", e=0.01, mise=1e-6):
+        return {"controller": c, "condition": k, "status": status, "max_abs_error": [e, e, e],
+                "max_abs_torque": [1.0, 2.0, 3.0], "mise": mise}
+
+    rows = [row("fl-comp", "nominal"), row("fl-comp", "noise", e=0.9, mise=0.3),
+            row("fl-comp", "K1e4", status="diverged at t=1 s (x)"),
+            row("fl-comp-sigma", "nominal", mise=2e-6), row("fl-comp-sigma", "noise", mise=1e-5),
+            row("fl-comp-sigma", "K1e4", status="diverged at t=2 s (x)")]
+    text = findings(rows, ["fl-comp", "fl-comp-sigma"], ["nominal", "noise", "K1e4"])
+    assert ("**fl-comp** stays stable and tracks in 1/3 conditions; it stays bounded but loses tracking "
+            "(max |e| > 0.5 rad) under noise; it diverges under K1e4.") in text
+    assert "The paper's scheme **fl-comp** fails under noise, K1e4." in text
+    assert "Under **noise** the lowest MISE is **fl-comp-sigma** (1.00e-05 rad^2) at a peak |tau_m| of 3.00 N m." in text
+    assert any(t.startswith("**fl-comp-sigma** against fl-comp: rescues noise; both fail under K1e4") for t in text)

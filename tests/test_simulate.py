@@ -112,3 +112,57 @@ def test_reference_and_fast_engines_agree_over_short_horizon():
     a = simulate_closed_loop(ARM, FeedbackLinearization(ARM, 200, 5), REF, 0.05, RK4(5e-4), x0=_x0(), engine="reference")
     b = simulate_closed_loop(ARM, _fl(), REF, 0.05, RK4(5e-4), x0=_x0(), engine="fast")
     np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
+
+
+def _engines(overrides):
+    from flexjoint import load_scenario, simulate
+
+    fast = simulate(load_scenario("paper-sim1", {**overrides, "simulation.engine": "fast"}))
+    ref = simulate(load_scenario("paper-sim1", {**overrides, "simulation.engine": "reference"}))
+    return fast, ref
+
+
+def _named_controllers():
+    from flexjoint.compare import controllers
+
+    return {k: {kk: vv for kk, vv in v.items() if kk != "description"} for k, v in controllers().items()}
+
+
+@pytest.mark.parametrize("name", list(_named_controllers()))
+def test_compiled_loop_matches_the_numpy_reference(name):
+    """Every named controller runs in the compiled loop and gives the NumPy reference's states."""
+    # The literal Simulation 2 law (alpha = gamma = 5000) amplifies rounding differences by about
+    # e^(600 t): any two correct implementations part by 1e-9 after ~0.07 s, so it is compared
+    # over 0.05 s (the divergence time itself is compared below).
+    horizon = 0.05 if name.startswith("dafc") else 0.25
+    fast, ref = _engines({"simulation.t_final": horizon, "controller": _named_controllers()[name]})
+    assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
+    assert fast.status == ref.status
+    scale = np.abs(ref.x).max()
+    assert np.abs(fast.x - ref.x).max() < 1e-9 * scale
+    np.testing.assert_allclose(fast.tau, ref.tau, rtol=1e-9, atol=1e-9 * np.abs(ref.tau).max())
+    if ref.z.size:
+        np.testing.assert_allclose(fast.z, ref.z, rtol=0, atol=1e-9 * max(1.0, np.abs(ref.z).max()))
+    np.testing.assert_array_equal(fast.q_ref, ref.q_ref)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"disturbance.kind": "step", "disturbance.amplitude": [1.0, 5.0, -2.0], "disturbance.start": 0.1},
+    {"disturbance.kind": "sine", "disturbance.amplitude": 4.0, "disturbance.frequency": 3.0},
+    {"noise.q": 1e-4, "noise.dtheta": 1e-2, "noise.seed": 5, "actuator.tau_max": 6.5},
+    {"simulation.control_rate": 200.0, "noise.dq": 1e-3, "model_error.mass": 1.2, "payload.mass": 1.0},
+    {"reference.kind": "sine", "reference.amplitude": 0.3, "reference.frequency": 0.5, "controller.kind": "fl"},
+    {"reference.kind": "septic", "controller.sigma_mod": 0.5, "controller.weight_bound": 0.05},
+], ids=["step", "sine-dist", "noise-sat", "zoh-noise-mismatch-payload", "sine-ref", "septic-robust"])
+def test_compiled_loop_matches_under_conditions(overrides):
+    fast, ref = _engines({"simulation.t_final": 0.25, **overrides})
+    assert fast.meta["loop"] == "compiled"
+    assert fast.status == ref.status
+    assert np.abs(fast.x - ref.x).max() < 1e-9 * np.abs(ref.x).max()
+
+
+def test_compiled_loop_keeps_a_diverging_run():
+    fast, ref = _engines({"simulation.t_final": 0.5, "controller": _named_controllers()["dafc-comp"]})
+    # the runaway's last peak differs in its 3rd digit; the step at which it stops does not
+    assert fast.status.startswith("diverged at t=") and fast.status.split(" (")[0] == ref.status.split(" (")[0]
+    assert fast.t[-1] == ref.t[-1] and fast.t.size == ref.t.size

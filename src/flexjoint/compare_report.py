@@ -13,15 +13,24 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROBUST_SUFFIXES = ("sigma", "proj")
+#: A run that stays bounded but whose largest joint error exceeds this has lost tracking, rad.
+LOST_TRACKING = 0.5
+
+
+def _ran(row: dict) -> bool:
+    return row["status"] == "ok"
 
 
 def _ok(row: dict) -> bool:
-    return row["status"] == "ok"
+    """Bounded and tracking: no divergence and max |e| <= LOST_TRACKING on every joint."""
+    return _ran(row) and max(row["max_abs_error"]) <= LOST_TRACKING
 
 
 def _cell(row: dict) -> str:
     if _ok(row):
         return f"{row['mise']:.2e}"
+    if _ran(row):
+        return f"{row['mise']:.2e} (lost)"
     return "diverged" + (f" ({row['status'].split('at ')[1].split(' (')[0]})" if "at t=" in row["status"] else "")
 
 
@@ -77,20 +86,34 @@ def mise_map(rows: list[dict], ctrl_names: list[str], cond_names: list[str], pat
 def findings(rows: list[dict], ctrl_names: list[str], cond_names: list[str]) -> list[str]:
     """Plain statements read off the matrix: who stays stable where, who wins, at what torque,
     and whether the robust variants rescue their base scheme."""
+    from .compare import controllers
+
     grid = _grid(rows)
     out = []
     for c in ctrl_names:
-        bad = [k for k in cond_names if not _ok(grid[(c, k)])]
-        text = f"**{c}** stays stable in {len(cond_names) - len(bad)}/{len(cond_names)} conditions"
-        out.append(text + (f"; it diverges under {', '.join(bad)}." if bad else "."))
+        lost = [k for k in cond_names if _ran(grid[(c, k)]) and not _ok(grid[(c, k)])]
+        div = [k for k in cond_names if not _ran(grid[(c, k)])]
+        text = f"**{c}** stays stable and tracks in {len(cond_names) - len(lost) - len(div)}/{len(cond_names)} conditions"
+        if lost:
+            text += f"; it stays bounded but loses tracking (max |e| > {LOST_TRACKING} rad) under {', '.join(lost)}"
+        if div:
+            text += f"; it diverges under {', '.join(div)}"
+        out.append(text + ".")
+    described = controllers()
+    for c in ctrl_names:
+        if not described.get(c, {}).get("description", "").startswith("paper scheme"):
+            continue
+        fails = [k for k in cond_names if not _ok(grid[(c, k)])]
+        out.append(f"The paper's scheme **{c}** fails under " + (", ".join(fails) if fails else "no condition") + ".")
     for k in cond_names:
         good = [grid[(c, k)] for c in ctrl_names if _ok(grid[(c, k)])]
         if not good:
-            out.append(f"Under **{k}** every controller diverges.")
+            out.append(f"Under **{k}** every controller fails.")
             continue
         best = min(good, key=lambda r: r["mise"])
         out.append(f"Under **{k}** the lowest MISE is **{best['controller']}** ({best['mise']:.2e} rad^2) at a peak "
                    f"|tau_m| of {max(best['max_abs_torque']):.2f} N m.")
+    out.append(f"(\"Fails\" means diverged or lost tracking; a stable run's MISE counts only if it tracks.)")
     for c in ctrl_names:
         base, _, suffix = c.rpartition("-")
         if suffix not in ROBUST_SUFFIXES or base not in ctrl_names:
@@ -102,8 +125,8 @@ def findings(rows: list[dict], ctrl_names: list[str], cond_names: list[str]) -> 
                   if _ok(grid[(base, k)]) and _ok(grid[(c, k)]) and grid[(base, k)]["mise"] > 0]
         text = f"**{c}** against {base}: "
         text += f"rescues {', '.join(rescued)}; " if rescued else "rescues no condition; "
-        text += f"both diverge under {', '.join(both)}; " if both else ""
-        text += f"it newly diverges under {', '.join(lost)}; " if lost else ""
+        text += f"both fail under {', '.join(both)}; " if both else ""
+        text += f"it newly fails under {', '.join(lost)}; " if lost else ""
         if ratios:
             text += f"where both run, its MISE is {min(ratios):.2g}x to {max(ratios):.2g}x the base's."
         out.append(text.rstrip("; ") + ("" if text.endswith(".") else "."))
@@ -135,7 +158,7 @@ def write_report(rows: list[dict], scenario: str, ctrl_names: list[str], cond_na
              "Rows of every run are in `comparison.csv`. MISE is eq. (64) over the whole horizon (rad^2);",
              "a diverged run shows the time the simulation stopped.", "", "## Findings", ""]
     lines += [f"- {f}" for f in findings(rows, ctrl_names, cond_names)]
-    lines += ["", "## MISE (rad^2)", "", "| controller | " + " | ".join(cond_names) + " |",
+    lines += ["", "## MISE (rad^2)", "", f"\"(lost)\": bounded, but max |e| > {LOST_TRACKING} rad on some joint.", "", "| controller | " + " | ".join(cond_names) + " |",
               "|---|" + "---|" * len(cond_names)]
     for c in ctrl_names:
         lines.append(f"| {c} | " + " | ".join(_cell(grid[(c, k)]) for k in cond_names) + " |")

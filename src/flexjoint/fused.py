@@ -1,13 +1,18 @@
-"""The compiled closed loop: RK4, plant, reference and the paper's controllers in one numba loop.
+"""The compiled closed loop: RK4, plant, reference and controllers in one numba loop.
 
 :func:`flexjoint.simulate.simulate_closed_loop` with ``engine="fast"`` hands a run to
-:func:`run_fused` when every piece has a compiled form here: fixed-step RK4; the paper's
-controllers (eq. 17 feedback linearisation, the compensator (18)/(35), the decentralized law
-(46)/(55), with their robust options) alone or summed; a cubic, quintic, septic or sine
-reference; and the conditions (disturbance, seeded noise, saturation, sampled control).
-Anything else (the baselines, custom callables, adaptive solvers) runs in the Python loop, which
-calls the same compiled dynamics kernels. Both loops evaluate the same equations in the same
-order; the tests hold them to 1e-9 over 1 s.
+:func:`run_fused` when every piece has a compiled form here: fixed-step RK4; every controller
+flexjoint ships (eq. 17 feedback linearisation, the compensator (18)/(35), the decentralized law
+(46)/(55) with their robust options, Tomei's PD in both forms, the singular-perturbation
+composite law and Spong's exact linearisation), alone or summed; a cubic, quintic, septic or sine
+reference; and the conditions (disturbance, seeded noise, saturation, sampled control, model
+error, payload). Anything else (a user's own controller or reference, a disturbance callable,
+adaptive solvers) runs in the Python loop, which calls the same compiled dynamics kernels. Both
+loops evaluate the same equations in the same order; the tests hold the compiled loop to the
+NumPy reference to 1e-9.
+
+This is a first compiled engine, not a tuned one: the dynamics kernels still allocate small
+arrays, and a step costs about 100 us on the paper arm.
 """
 
 from __future__ import annotations
@@ -371,13 +376,12 @@ def plan(arm, controller, reference, disturbance) -> dict | None:
     from .conditions import Disturbance
     from .control.compensator import FlexibilityCompensator
     from .control.decentralized import DecentralizedAdaptiveFuzzy
-    from .control.feedback_linearization import FeedbackLinearization
-    from .kernels import mass_and_bias as fast_terms
-    from .reference import Sinusoid, _RestToRest
-
     from .control.exact_linearization import ExactLinearization
+    from .control.feedback_linearization import FeedbackLinearization
     from .control.pd_gravity import PDGravity
     from .control.singular_perturbation import CompositeSingularPerturbation
+    from .kernels import mass_and_bias as fast_terms
+    from .reference import Sinusoid, _RestToRest
 
     n = arm.n
     width = max(n, 4)

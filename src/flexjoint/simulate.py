@@ -117,8 +117,12 @@ def simulate_closed_loop(
     max_state : float
         A plant state entry beyond this magnitude (rad, rad/s) counts as divergence.
     engine : {"fast", "reference"}
-        How the plant evaluates D and C q' + G: compiled kernels, or the NumPy reference.
-        (Controllers carry their own choice; :func:`flexjoint.simulate` sets both.)
+        ``"fast"``: with RK4, the whole loop (plant, controller, reference, conditions) runs
+        compiled (:mod:`flexjoint.fused`) whenever every piece has a compiled form, which holds for
+        every controller flexjoint ships; otherwise the Python loop runs with compiled dynamics
+        kernels. ``"reference"``: the Python loop with the NumPy dynamics. ``meta["loop"]`` says
+        which loop ran. (Controllers carry their own choice of dynamics terms;
+        :func:`flexjoint.simulate` sets both.)
     tau_max : ndarray (n,), optional
         Motor torque limits, N m: the plant receives clip(u, -tau_max, tau_max), and the stored
         torque is the applied one.
