@@ -40,18 +40,20 @@ def _grid(rows: list[dict]) -> dict[tuple[str, str], dict]:
 
 def overlay_figure(rows: list[dict], condition: str, path: Path) -> None:
     """Tracking-error norm and peak motor torque over time, one line per controller."""
-    fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
-    for row in rows:
-        label = row["controller"] + ("" if _ok(row) else " (diverged)")
-        line, = ax_e.semilogy(row["t"], np.maximum(row["e_norm"], 1e-12), lw=1, label=label)
-        ax_u.plot(row["t"], row["tau_norm"], lw=1, color=line.get_color())
-        if not _ok(row) and row["t"].size:
-            ax_e.plot(row["t"][-1], max(row["e_norm"][-1], 1e-12), "x", color=line.get_color(), ms=8)
+    fig, (ax_e, ax_u) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True, layout="constrained")
+    colors = matplotlib.colormaps["tab20"].colors
+    for i, row in enumerate(rows):
+        label = row["controller"] + ("" if _ran(row) else " (diverged)")
+        style = {"color": colors[(2 * i) % 20 + (2 * i) // 20], "lw": 1.1, "ls": "-" if i < 10 else "--"}
+        ax_e.semilogy(row["t"], np.maximum(row["e_norm"], 1e-12), label=label, **style)
+        ax_u.plot(row["t"], row["tau_norm"], **style)
+        if not _ran(row) and row["t"].size:
+            ax_e.plot(row["t"][-1], max(row["e_norm"][-1], 1e-12), "x", color=style["color"], ms=8)
     ax_e.set(ylabel="|e| (rad)", title=f"Tracking error and motor torque: {condition}")
     ax_u.set(xlabel="time (s)", ylabel="max_j |tau_m,j| (N m)")
-    top = [np.percentile(r["tau_norm"], 99) for r in rows if r["tau_norm"].size]
-    if top:
-        ax_u.set_ylim(0, 1.2 * max(min(top) * 20, np.median(top) * 3))
+    tracking = [np.percentile(r["tau_norm"], 99.5) for r in rows if _ok(r) and r["tau_norm"].size]
+    if tracking:  # scaled to the runs that track; a runaway leaves the axes
+        ax_u.set_ylim(0, 1.3 * max(tracking))
     for ax in (ax_e, ax_u):
         ax.grid(alpha=0.3)
     ax_e.legend(fontsize=7, ncol=3)
@@ -113,7 +115,7 @@ def findings(rows: list[dict], ctrl_names: list[str], cond_names: list[str]) -> 
         best = min(good, key=lambda r: r["mise"])
         out.append(f"Under **{k}** the lowest MISE is **{best['controller']}** ({best['mise']:.2e} rad^2) at a peak "
                    f"|tau_m| of {max(best['max_abs_torque']):.2f} N m.")
-    out.append(f"(\"Fails\" means diverged or lost tracking; a stable run's MISE counts only if it tracks.)")
+    out.append("(\"Fails\" means diverged or lost tracking; a stable run's MISE counts only if it tracks.)")
     for c in ctrl_names:
         base, _, suffix = c.rpartition("-")
         if suffix not in ROBUST_SUFFIXES or base not in ctrl_names:
