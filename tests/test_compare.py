@@ -2,6 +2,7 @@
 
 import csv
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -78,3 +79,15 @@ def test_findings_tell_diverged_lost_and_rescued_apart():
     assert "The paper's scheme **fl-comp** fails under noise, K1e4." in text
     assert "Under **noise** the lowest MISE is **fl-comp-sigma** (1.00e-05 rad^2) at a peak |tau_m| of 3.00 N m." in text
     assert any(t.startswith("**fl-comp-sigma** against fl-comp: rescues noise; both fail under K1e4") for t in text)
+
+
+def test_a_numerical_failure_is_a_row_not_a_crash(monkeypatch):
+    import flexjoint.api
+    from flexjoint import compare as cmp
+
+    def broken(scenario):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(flexjoint.api, "simulate", broken)
+    row = cmp.execute(cmp.plan("paper-sim1", ["fl"], ["nominal"])[0])
+    assert row["status"] == "failed (LinAlgError: Singular matrix)" and np.isnan(row["mise"])

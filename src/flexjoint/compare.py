@@ -91,7 +91,15 @@ def execute(run: Run) -> dict:
     """Simulate one cell and reduce it to its row and a short trace for the figures."""
     from .api import simulate
 
-    result = simulate(_load(run))
+    scenario = _load(run)
+    try:
+        result = simulate(scenario)
+    except (ArithmeticError, np.linalg.LinAlgError) as exc:  # a numerical failure is a row, not a crash
+        n = len(scenario.arm.links or ())
+        nan = [float("nan")] * n
+        return {"controller": run.controller, "condition": run.condition, "mise": float("nan"),
+                "max_abs_error": nan, "max_abs_torque": nan, "status": f"failed ({type(exc).__name__}: {exc})",
+                "wall_time": 0.0, "t": np.zeros(0), "e_norm": np.zeros(0), "tau_norm": np.zeros(0)}
     m = result.metrics
     step = max(1, result.t.size // TRACE_POINTS)
     return {

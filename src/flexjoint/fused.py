@@ -231,11 +231,12 @@ def _control(t, s, noise, parts, fparams, zcut, model, plant_terms, ref, u, dz):
 @njit(cache=True)
 def _rhs(t, s, u_given, use_given, noise, plant, drive, parts, fparams, zcut, model, share, dist_kind, dist,
          tau_max, rkind, rp, table, ref, u_out, ds):
+    """Plant state derivative (eq. 4-5) into ds[:4n] and, unless ``use_given`` (sampled control:
+    u_given is held), the controller's torque into u_out (saturated) and its dz into ds[4n:]."""
     n = drive.shape[1]
     q = s[:n]
     dq = s[n:2 * n]
     mass, bias = mass_bias_kernel(plant[0], plant[1], plant[2], plant[3], plant[4], plant[5], q, dq)
-    nz = ds.size - 4 * n
     if use_given:
         for i in range(n):
             u_out[i] = u_given[i]
@@ -266,7 +267,6 @@ def _rhs(t, s, u_given, use_given, noise, plant, drive, parts, fparams, zcut, mo
     ddq = solve_spd(mass, rhs)
     for i in range(n):
         ds[n + i] = ddq[i]
-    return nz
 
 
 @njit(cache=True)
@@ -365,7 +365,7 @@ def _arrays(rigid) -> tuple:
             np.ascontiguousarray(rigid._com), np.ascontiguousarray(rigid._inertia), np.ascontiguousarray(rigid.gravity))
 
 
-def _parts(controller) -> list | None:
+def _parts(controller) -> list:
     from .control.base import Sum
 
     return list(controller.parts) if isinstance(controller, Sum) else [controller]
