@@ -62,7 +62,8 @@ def overlay_figure(rows: list[dict], condition: str, path: Path) -> None:
 
 
 def mise_map(rows: list[dict], ctrl_names: list[str], cond_names: list[str], path: Path) -> None:
-    """log10 MISE over controllers x conditions; diverged cells are marked, not dropped."""
+    """log10 MISE over controllers x conditions; failed cells are marked (diverged, or lost
+    tracking), not dropped."""
     grid = _grid(rows)
     values = np.full((len(ctrl_names), len(cond_names)), np.nan)
     for i, c in enumerate(ctrl_names):
@@ -74,13 +75,17 @@ def mise_map(rows: list[dict], ctrl_names: list[str], cond_names: list[str], pat
                            layout="constrained")
     cmap = matplotlib.colormaps["viridis"].with_extremes(bad="lightgrey")
     im = ax.imshow(np.ma.masked_invalid(values), cmap=cmap, aspect="auto")
-    for i in range(len(ctrl_names)):
-        for j in range(len(cond_names)):
-            text = "div" if np.isnan(values[i, j]) else f"{values[i, j]:.1f}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="crimson" if text == "div" else "white")
+    for i, c in enumerate(ctrl_names):
+        for j, k in enumerate(cond_names):
+            if np.isnan(values[i, j]):
+                text = "lost" if _ran(grid[(c, k)]) else "div"
+            else:
+                text = f"{values[i, j]:.1f}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                    color="crimson" if text in ("div", "lost") else "white")
     ax.set_xticks(range(len(cond_names)), cond_names, rotation=45, ha="right", fontsize=8)
     ax.set_yticks(range(len(ctrl_names)), ctrl_names, fontsize=8)
-    fig.colorbar(im, ax=ax, label="log10 MISE (rad^2); grey = diverged")
+    fig.colorbar(im, ax=ax, label="log10 MISE (rad^2); grey: div = diverged, lost = lost tracking")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
