@@ -22,3 +22,15 @@ def test_readme_opens_with_two_setup_commands():
 def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert _setup_commands()[1] in ci
+
+
+def test_readme_python_examples_run():
+    """Every Python block of the README runs as written (horizons shortened to keep it quick)."""
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) >= 3
+    namespace: dict = {}
+    for block in blocks:
+        short = block.replace("t_final=2.0", "t_final=0.05").replace('"simulation.t_final": 5.0', '"simulation.t_final": 0.05')
+        exec(compile(short, "README.md", "exec"), namespace)
+    assert namespace["result"].status == "ok"
