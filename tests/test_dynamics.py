@@ -20,6 +20,7 @@ import inspect
 import numpy as np
 import pinocchio as pin  # CI installs `pin` (the [test] extra); no silent skip
 import pytest
+from helpers import assert_close
 from pinocchio_oracle import to_pinocchio
 
 from flexjoint import dynamics, kernels, presets
@@ -30,16 +31,6 @@ RTOL_ORACLE = 1e-9
 
 
 # ----------------------------------------------------------------------------- helpers
-
-
-def assert_close(actual, expected, rtol, what=""):
-    """Norm-relative agreement: |a - b| <= rtol * max(1, |b|) (Frobenius / 2-norm)."""
-    actual = np.asarray(actual, dtype=float)
-    expected = np.asarray(expected, dtype=float)
-    assert actual.shape == expected.shape, f"{what}: shape {actual.shape} != {expected.shape}"
-    err = np.linalg.norm(actual - expected)
-    scale = max(1.0, np.linalg.norm(expected))
-    assert err <= rtol * scale, f"{what}: |a - b| = {err:.3e} > {rtol:g} * {scale:.3e}"
 
 
 def random_state(n, seed):

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import assert_close
 
 from flexjoint import dynamics, jets, presets
 from flexjoint.errors import InputError
@@ -40,16 +41,6 @@ def arm(request):
 
 
 # ----------------------------------------------------------------------------- helpers
-
-
-def assert_close(actual, expected, rtol, what=""):
-    """Norm-relative agreement: |a - b| <= rtol * max(1, |b|)."""
-    actual = np.asarray(actual, dtype=float)
-    expected = np.asarray(expected, dtype=float)
-    assert actual.shape == expected.shape, f"{what}: shape {actual.shape} != {expected.shape}"
-    err = np.linalg.norm(actual - expected)
-    scale = max(1.0, np.linalg.norm(expected))
-    assert err <= rtol * scale, f"{what}: |a - b| = {err:.3e} > {rtol:g} * {scale:.3e}"
 
 
 def random_derivatives(n, seed, count=5):

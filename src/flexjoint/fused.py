@@ -270,6 +270,17 @@ def _rhs(t, s, u_given, use_given, noise, plant, drive, parts, fparams, zcut, mo
 
 
 @njit(cache=True)
+def _record(k, t, s, u, rkind, rp, table, ref, ts, ss, us, qr, dqr):
+    """Store output sample k: time, state, applied torque, q_ref and q_ref'."""
+    ts[k] = t
+    ss[k] = s
+    us[k] = u
+    _reference(rkind, rp, table, t, u.size, ref)
+    qr[k] = ref[0]
+    dqr[k] = ref[1]
+
+
+@njit(cache=True)
 def _loop(s0, dt, steps, every, hold, max_state, noise_table, plant, drive, parts, fparams, zcut, model, share,
           dist_kind, dist, tau_max, rkind, rp, table, ts, ss, us, qr, dqr):
     """Fixed-step RK4 of plant + controller. Returns (samples written, last step, status code, peak):
@@ -306,19 +317,13 @@ def _loop(s0, dt, steps, every, hold, max_state, noise_table, plant, drive, part
         else:
             noise = noise_table[k % noise_table.shape[0]]
         use_given = hold > 0
-        do_share = share
-        _rhs(t, s, u_held, use_given, noise, plant, drive, parts, fparams, zcut, model, do_share, dist_kind, dist,
+        _rhs(t, s, u_held, use_given, noise, plant, drive, parts, fparams, zcut, model, share, dist_kind, dist,
              tau_max, rkind, rp, table, ref, u, k1)
         if use_given:
             for i in range(m - nx):
                 k1[nx + i] = dz_held[i]
         if k % every == 0:
-            ts[k_out] = t
-            ss[k_out] = s
-            us[k_out] = u
-            _reference(rkind, rp, table, t, n, ref)
-            qr[k_out] = ref[0]
-            dqr[k_out] = ref[1]
+            _record(k_out, t, s, u, rkind, rp, table, ref, ts, ss, us, qr, dqr)
             k_out += 1
         if k == steps:
             break
@@ -328,7 +333,7 @@ def _loop(s0, dt, steps, every, hold, max_state, noise_table, plant, drive, part
             h = half if stage < 2 else dt
             for i in range(m):
                 tmp[i] = s[i] + h * kin[i]
-            _rhs(t + h, tmp, u_held, use_given, noise, plant, drive, parts, fparams, zcut, model, do_share, dist_kind,
+            _rhs(t + h, tmp, u_held, use_given, noise, plant, drive, parts, fparams, zcut, model, share, dist_kind,
                  dist, tau_max, rkind, rp, table, ref, u_scratch, kout)
             if use_given:
                 for i in range(m - nx):
@@ -348,12 +353,7 @@ def _loop(s0, dt, steps, every, hold, max_state, noise_table, plant, drive, part
             status = bad
             peak = top
             if k % every != 0:
-                ts[k_out] = t
-                ss[k_out] = s
-                us[k_out] = u
-                _reference(rkind, rp, table, t, n, ref)
-                qr[k_out] = ref[0]
-                dqr[k_out] = ref[1]
+                _record(k_out, t, s, u, rkind, rp, table, ref, ts, ss, us, qr, dqr)
                 k_out += 1
             break
         s[:] = tmp

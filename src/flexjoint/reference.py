@@ -73,6 +73,25 @@ class _Reference:
     """What every reference shares: ``__call__`` from ``derivatives``."""
 
     def derivatives(self, t: float, order: int = 2) -> np.ndarray:  # pragma: no cover - abstract
+        """q_ref and its time derivatives up to ``order`` at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        order : int, default 2
+            Highest derivative, 0 to 4.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(order + 1, n)``. Row k is the k-th derivative [rad/s^k].
+
+        Raises
+        ------
+        ValueError
+            If ``order`` is outside 0 to 4.
+        """
         raise NotImplementedError
 
     def __call__(self, t: float) -> RefSample:
@@ -113,25 +132,8 @@ class _RestToRest(_Reference):
         object.__setattr__(self, "q1", q1)
 
     def derivatives(self, t: float, order: int = 2) -> np.ndarray:
-        """q_ref and its time derivatives up to ``order`` at time ``t``.
-
-        Parameters
-        ----------
-        t : float
-            Time [s].
-        order : int, default 2
-            Highest derivative, 0 to 4.
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape ``(order + 1, n)``. Row k is the k-th derivative [rad/s^k].
-
-        Raises
-        ------
-        ValueError
-            If ``order`` is outside 0 to 4.
-        """
+        """q_ref and its derivatives up to ``order`` (0-4) at ``t``, shape (order + 1, n); see
+        :meth:`_Reference.derivatives`."""
         order = _check_order(order)
         big_t = self.duration
         s = min(max(t, 0.0), big_t) / big_t
@@ -282,25 +284,8 @@ class Sinusoid(_Reference):
         object.__setattr__(self, "phase", phase)
 
     def derivatives(self, t: float, order: int = 2) -> np.ndarray:
-        """q_ref and its time derivatives up to ``order`` at time ``t``.
-
-        Parameters
-        ----------
-        t : float
-            Time [s].
-        order : int, default 2
-            Highest derivative, 0 to 4.
-
-        Returns
-        -------
-        numpy.ndarray
-            Shape ``(order + 1, n)``. Row k is the k-th derivative [rad/s^k].
-
-        Raises
-        ------
-        ValueError
-            If ``order`` is outside 0 to 4.
-        """
+        """q_ref and its derivatives up to ``order`` (0-4) at ``t``, shape (order + 1, n); see
+        :meth:`_Reference.derivatives`."""
         order = _check_order(order)
         w = 2.0 * np.pi * self.frequency
         arg = w * t + self.phase

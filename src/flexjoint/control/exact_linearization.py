@@ -36,7 +36,7 @@ import numpy as np
 from ..dynamics import mass_and_bias
 from ..errors import InputError
 from ..model import FlexibleArm
-from .base import Composable, Measurement, RefSample
+from .base import Measurement, ModelBasedLaw, RefSample
 
 
 def poles_to_gains(poles) -> np.ndarray:
@@ -49,7 +49,7 @@ def poles_to_gains(poles) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ExactLinearization(Composable):
+class ExactLinearization(ModelBasedLaw):
     """Spong's exact linearisation of the flexible-joint arm: 4th-order linear error dynamics
     per joint with the given poles (see the module docstring for the law).
 
@@ -67,19 +67,10 @@ class ExactLinearization(Composable):
     poles: np.ndarray
     terms: Callable = mass_and_bias
     name: str = "EFL"
-    state_size: int = 0
-    decentralized: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "poles", np.array(self.poles, dtype=float).reshape(-1))
         object.__setattr__(self, "gains", poles_to_gains(self.poles))
-
-    @property
-    def n(self) -> int:
-        return self.model.n
-
-    def init(self) -> np.ndarray:
-        return np.zeros(0)
 
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
         from ..jets import inverse_dynamics_jet
@@ -102,6 +93,3 @@ class ExactLinearization(Composable):
         ddphi = ddq + (mass @ v + a2) / d.K
         u = d.J / d.r * ddphi + d.B / d.r * dphi + d.r * d.K * (phi - y.q)
         return u, np.zeros(0)
-
-    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        return {}

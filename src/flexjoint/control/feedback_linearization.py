@@ -10,11 +10,11 @@ import numpy as np
 from ..dynamics import mass_and_bias
 from ..errors import InputError
 from ..model import FlexibleArm
-from .base import Composable, Measurement, RefSample
+from .base import Measurement, ModelBasedLaw, RefSample
 
 
 @dataclass(frozen=True)
-class FeedbackLinearization(Composable):
+class FeedbackLinearization(ModelBasedLaw):
     """tau_m1 = (rD + J r^-1)[q''_ref + Kd e' + Kp e] + (rC + B r^-1) q' + rG, eq. (17).
 
     With e = q_ref - q. The model is the controller's own (it may differ from the plant's).
@@ -35,8 +35,6 @@ class FeedbackLinearization(Composable):
     kd: np.ndarray
     terms: Callable = mass_and_bias
     name: str = "FL"
-    state_size: int = 0
-    decentralized: bool = False
 
     def __post_init__(self) -> None:
         for attr in ("kp", "kd"):
@@ -45,19 +43,9 @@ class FeedbackLinearization(Composable):
                 raise InputError(f"controller.{attr}", f"must be > 0, got {v.tolist()}")
             object.__setattr__(self, attr, v)
 
-    @property
-    def n(self) -> int:
-        return self.model.n
-
-    def init(self) -> np.ndarray:
-        return np.zeros(0)
-
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
         d = self.model.drive
         mass, bias = self.terms(self.model.rigid, y.q, y.dq)  # bias = C q' + G
         v = ref.ddq + self.kd * (ref.dq - y.dq) + self.kp * (ref.q - y.q)
         u = d.r * (mass @ v + bias) + d.J / d.r * v + d.B / d.r * y.dq
         return u, np.zeros(0)
-
-    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        return {}

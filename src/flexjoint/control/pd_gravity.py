@@ -34,7 +34,7 @@ import numpy as np
 from ..dynamics import gravity
 from ..errors import InputError
 from ..model import FlexibleArm
-from .base import Composable, Measurement, RefSample
+from .base import Measurement, ModelBasedLaw, RefSample
 from .gains import per_joint_gain
 
 
@@ -50,7 +50,7 @@ def _motor_reference(model: FlexibleArm, ref: RefSample) -> tuple[np.ndarray, np
 
 
 @dataclass(frozen=True)
-class PDGravity(Composable):
+class PDGravity(ModelBasedLaw):
     """Tomei's PD on motor position with gravity compensation; ``tracking=True`` adds the
     motor-trajectory feedforward (see the module docstring for both laws).
 
@@ -69,23 +69,14 @@ class PDGravity(Composable):
     kp: np.ndarray
     kd: np.ndarray
     tracking: bool = False
-    state_size: int = 0
-    decentralized: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kp", per_joint_gain(self.kp, self.model.n, "controller.pd_kp"))
         object.__setattr__(self, "kd", per_joint_gain(self.kd, self.model.n, "controller.pd_kd", allow_zero=True))
 
     @property
-    def n(self) -> int:
-        return self.model.n
-
-    @property
     def name(self) -> str:
         return "PD+FF" if self.tracking else "PD+G"
-
-    def init(self) -> np.ndarray:
-        return np.zeros(0)
 
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
         d = self.model.drive
@@ -98,6 +89,3 @@ class PDGravity(Composable):
         u_ff = d.J / d.r * ddphi_ref + d.B / d.r * dphi_ref + d.r * d.K * (phi_ref - ref.q)
         u = d.r * (self.kp * (phi_ref - phi) + self.kd * (dphi_ref - dphi)) + u_ff
         return u, np.zeros(0)
-
-    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        return {}

@@ -27,13 +27,13 @@ import numpy as np
 
 from ..dynamics import mass_and_bias
 from ..model import FlexibleArm
-from .base import Composable, Measurement, RefSample
+from .base import Measurement, ModelBasedLaw, RefSample
 from .feedback_linearization import FeedbackLinearization
 from .gains import per_joint_gain
 
 
 @dataclass(frozen=True)
-class CompositeSingularPerturbation(Composable):
+class CompositeSingularPerturbation(ModelBasedLaw):
     """u = (eq. 17 computed torque, the slow part) + r K_v (q' - r theta') (the fast part).
 
     Parameters
@@ -54,24 +54,12 @@ class CompositeSingularPerturbation(Composable):
     kv: np.ndarray
     terms: Callable = mass_and_bias
     name: str = "SP"
-    state_size: int = 0
-    decentralized: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kv", per_joint_gain(self.kv, self.model.n, "controller.kv", allow_zero=True))
         object.__setattr__(self, "slow", FeedbackLinearization(self.model, self.kp, self.kd, self.terms))
 
-    @property
-    def n(self) -> int:
-        return self.model.n
-
-    def init(self) -> np.ndarray:
-        return np.zeros(0)
-
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
         r = self.model.drive.r
         u_slow, _ = self.slow(t, y, ref, z)
         return u_slow + r * self.kv * (y.dq - r * y.dtheta), np.zeros(0)
-
-    def unpack(self, z: np.ndarray) -> dict[str, np.ndarray]:
-        return {}
