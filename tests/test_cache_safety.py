@@ -847,12 +847,46 @@ for path in _numba_cache.package_sources(copy):
     if _numba_cache.source_stamp(copy) == base:
         unstamped.append(path.name)
     path.write_bytes(text)
+# a new module is stamped once compiled code can reach it, not before
 new_module = os.path.join(copy, "control", "new_module.py")
 with open(new_module, "w") as f:
     f.write("X = 1\n")
-if _numba_cache.source_stamp(copy) == base:
-    unstamped.append("control/new_module.py")
+unreachable_new_changes_stamp = _numba_cache.source_stamp(copy) != base
+kernels_py = os.path.join(copy, "kernels.py")
+kernels_text = open(kernels_py).read()
+with open(kernels_py, "w") as f:
+    f.write(kernels_text + "\nfrom .control.new_module import X as _X\n")
+reached = _numba_cache.source_stamp(copy)
+with open(new_module, "w") as f:
+    f.write("X = 2\n")
+if _numba_cache.source_stamp(copy) == reached:
+    unstamped.append("control/new_module.py (imported by kernels.py)")
+with open(kernels_py, "w") as f:
+    f.write(kernels_text)
 os.remove(new_module)
+# edits of modules no compiled code reaches leave the stamp alone
+outside = {}
+for rel in ("cli.py", "report.py", os.path.join("sweep", "runner.py")):
+    path = os.path.join(copy, rel)
+    text = open(path).read()
+    with open(path, "w") as f:
+        f.write(text + "\n#")
+    outside[rel] = _numba_cache.source_stamp(copy) != base
+    with open(path, "w") as f:
+        f.write(text)
+# the namespaces compiled code sees: each stamped module's globals that come from flexjoint
+names_seen = {}
+for name, mod in list(sys.modules.items()):
+    if name.split(".")[0] != "flexjoint" or not getattr(mod, "__file__", None):
+        continue
+    refs = set()
+    for value in vars(mod).values():
+        src = getattr(value, "__file__", None) if isinstance(value, type(sys)) else None
+        owner = sys.modules.get(getattr(value, "__module__", "") or "")
+        src = src or getattr(owner, "__file__", None)
+        if src and os.path.realpath(src).startswith(os.path.realpath(str(_numba_cache.PACKAGE_DIR))):
+            refs.add(os.path.realpath(src))
+    names_seen[os.path.realpath(mod.__file__)] = sorted(refs)
 edited = len(_numba_cache.package_sources(copy))
 # a foreign (non-flexjoint) cached function, compiled in the same process
 sys.path.insert(0, sys.argv[1])
@@ -860,7 +894,8 @@ import foreignmod
 foreignmod.triple(2)
 ours = [str(w.message) for w in caught if issubclass(w.category, _numba_cache.CacheSafetyWarning)]
 print(json.dumps({"active": _numba_cache.ACTIVE, "warnings": ours, "package_dir": str(_numba_cache.PACKAGE_DIR),
-                  "unstamped": unstamped, "edited": edited,
+                  "unstamped": unstamped, "edited": edited, "outside": outside,
+                  "unreachable_new_changes_stamp": unreachable_new_changes_stamp, "namespaces": names_seen,
                   "sources": [str(p) for p in _numba_cache.package_sources()],
                   "flex": flex, "foreign": describe(foreignmod.triple)}))
 '''
@@ -885,17 +920,30 @@ def test_flexjoint_stamp_covers_every_compiled_module(tmp_path):
     assert rep["active"] and rep["warnings"] == [], rep["warnings"]
     package = Path(rep["package_dir"])
     assert package.resolve() == _package_dir().resolve()
-    # the stamped files are exactly the package's .py files (an independent listing)
+    # the stamped files: the compiled modules and everything their namespaces reach (checked
+    # below against the live module globals, an independent listing); not the CLI or sweeps
     every_py = sorted(os.path.realpath(os.path.join(d, f)) for d, _, fs in os.walk(package)
                       for f in fs if f.endswith(".py"))
-    assert sorted(os.path.realpath(p) for p in rep["sources"]) == every_py
+    stamped = {os.path.realpath(p) for p in rep["sources"]}
+    assert stamped <= set(every_py)
+    rel = {os.path.relpath(p, package) for p in stamped}
+    assert {"kernels.py", "jets.py", "fused.py", "model.py", "__init__.py", "_numba_cache.py"} <= rel, rel
+    assert not rel & {"cli.py", "report.py", os.path.join("sweep", "runner.py")}, rel
+    closure = set()
+    todo = [p for p in stamped if os.path.basename(p) in ("kernels.py", "jets.py", "fused.py")]
+    while todo:
+        p = todo.pop()
+        if p not in closure:
+            closure.add(p)
+            todo += rep["namespaces"].get(p, [])
+    assert closure <= stamped, f"reached by compiled modules but not stamped: {sorted(closure - stamped)}"
 
     flex = [d for d in rep["flex"] if d["module"].split(".")[0] == "flexjoint"]
     files = {Path(d["file"]).name for d in flex}
     assert {"kernels.py", "jets.py", "fused.py"} <= files, files  # found the compiled modules
     assert len(flex) == len(rep["flex"]), "compiled functions from elsewhere in a flexjoint-only process"
     for d in flex:
-        assert d["file"] in every_py, f"{d['name']}: source {d['file']} not stamped"
+        assert d["file"] in stamped, f"{d['name']}: source {d['file']} not stamped"
         assert d["cache"] == "FunctionCache", f"{d['name']} is not cached: {d['cache']}"
         assert d["locator"] == "FlexjointCacheLocator", f"{d['name']}: {d['locator']}"
         assert d["locked"], f"{d['name']}: its saves are not locked"
@@ -905,10 +953,12 @@ def test_flexjoint_stamp_covers_every_compiled_module(tmp_path):
     assert list(Path(foreign["cache_path"]).glob("foreignmod.triple-*.nbi")), "the foreign function was not cached"
     assert not list(Path(foreign["cache_path"]).glob("*.lock"))
 
-    # an edit of any one package file changes the stamp (checked on a copy), so does a new
-    # module. This covers modules without kernels too: a kernel freezes in the globals it reads.
+    # an edit of any one stamped file changes the stamp (checked on a copy); a new module
+    # counts once compiled code imports it; edits outside leave the compiled code cached
     assert rep["unstamped"] == [], f"edits not seen by the stamp: {rep['unstamped']}"
-    assert rep["edited"] == len(every_py)
+    assert rep["edited"] == len(stamped)
+    assert not rep["unreachable_new_changes_stamp"]
+    assert rep["outside"] == {"cli.py": False, "report.py": False, os.path.join("sweep", "runner.py"): False}
 
 
 # If numba's internals are not as flexjoint._numba_cache expects, importing flexjoint warns once

@@ -21,12 +21,14 @@ whose source file lies in this package's directory; for any other function its
 ``from_function`` returns ``None`` and numba's own chain proceeds unchanged. It delegates the
 cache *directory* and file names to the locator numba itself would have picked (in numba's
 order: ``NUMBA_CACHE_DIR``, the in-tree ``__pycache__``, the user-wide cache directory), and
-replaces only the source stamp: :func:`source_stamp`, one sha256 over every ``.py`` file of
-the package, subpackages included. An edit anywhere in flexjoint thus invalidates all of
-flexjoint's cached kernels. No file can be missed, not even a module without kernels whose
-constants a kernel freezes in; the price is one recompile after editing a file no kernel
-depends on. The stamp is computed once per process, when the first flexjoint kernel is
-decorated, so it describes the sources this process imported.
+replaces only the source stamp: :func:`source_stamp`, one sha256 over the files of
+:func:`package_sources`: every module that defines compiled code, the package's ``__init__.py``,
+this module, and, transitively, every flexjoint module any of them imports (found by reading
+their import statements, function-level ones included). An edit of any of those files
+invalidates all of flexjoint's cached kernels, so no callee and no global a kernel freezes in
+can be missed; an edit of a module no compiled code can reach (the CLI, reports, plots,
+sweeps) does not cost a recompile. The stamp is computed once per process, when the first
+flexjoint kernel is decorated, so it describes the sources this process imported.
 
 **Gap 2: racing saves of different signatures can swap code.** ``IndexDataCacheFile.save``
 re-reads the index (``_load_index``), picks the first data file name ``<base>.<N>.nbc`` that
@@ -83,6 +85,7 @@ References
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import functools
 import hashlib
@@ -124,12 +127,80 @@ def _warn_once(key: str, message: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# (a) the package-wide source stamp
+# (a) the source stamp: the compiled modules and everything they import
+
+_COMPILERS = {"njit", "jit", "vectorize", "guvectorize", "cfunc", "stencil"}
+
+
+def _defines_compiled(tree: ast.Module) -> bool:
+    """Does the module compile code: a numba decorator, or a call such as ``njit(f)``?"""
+    for node in ast.walk(tree):
+        target = node.func if isinstance(node, ast.Call) else node
+        if isinstance(target, ast.Attribute) and target.attr in _COMPILERS:
+            return True
+        if isinstance(target, ast.Name) and target.id in _COMPILERS:
+            return True
+    return False
+
+
+def _imported(path: Path, tree: ast.Module, root: Path) -> set[Path]:
+    """The package's files that ``path`` imports, anywhere in its body (function-level too)."""
+    package = path.parent
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = package
+            for _ in range(node.level - 1):
+                base = base.parent
+            stem = base.joinpath(*node.module.split(".")) if node.module else base
+            candidates = [stem.with_suffix(".py"), stem / "__init__.py"]
+            candidates += [stem / f"{alias.name}.py" for alias in node.names]
+            candidates += [stem / alias.name / "__init__.py" for alias in node.names]
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            top = root.name
+            candidates = []
+            for name in names:
+                parts = name.split(".")
+                if parts[0] == top:
+                    stem = root.joinpath(*parts[1:])
+                    candidates += [stem.with_suffix(".py"), stem / "__init__.py"]
+        else:
+            continue
+        found |= {c for c in candidates if c.is_file()}
+    if path.name != "__init__.py" and (package / "__init__.py").is_file() and package != root:
+        found.add(package / "__init__.py")  # importing a subpackage module runs its __init__
+    return found
+
 
 def package_sources(package_dir: str | os.PathLike = PACKAGE_DIR) -> list[Path]:
-    """Every ``.py`` file under ``package_dir`` (subpackages included), in a fixed order."""
+    """The files compiled code can depend on, in a fixed order.
+
+    These are the modules that define compiled functions, this module and the package's
+    ``__init__.py``, and, transitively, every package module any of them imports (at the top
+    or inside a function). A compiled function can only call compiled functions and freeze in
+    globals that its module's namespace reaches, and that namespace is built by these imports.
+    """
     root = Path(package_dir)
-    return sorted((p for p in root.rglob("*.py") if p.is_file()), key=lambda p: p.relative_to(root).as_posix())
+    trees = {}
+    for p in sorted(root.rglob("*.py")):
+        if p.is_file():
+            try:
+                trees[p] = ast.parse(p.read_bytes(), filename=str(p))
+            except SyntaxError:
+                trees[p] = None  # an unparsable file cannot be ruled out: stamp it
+    todo = [p for p, t in trees.items() if t is None or _defines_compiled(t)]
+    todo += [root / "__init__.py", root / Path(__file__).name]
+    todo = [p for p in todo if p in trees]
+    seen: set[Path] = set()
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        if trees[path] is not None:
+            todo += [p for p in _imported(path, trees[path], root) if p in trees and p not in seen]
+    return sorted(seen, key=lambda p: p.relative_to(root).as_posix())
 
 
 def source_stamp(package_dir: str | os.PathLike = PACKAGE_DIR) -> str:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .api import prepare
+from .errors import InputError
 from .metrics import summary
 from .scenario import Scenario
 from .simulate import RK4, _rk4_grid, compiled_status, simulate_closed_loop
@@ -70,6 +71,12 @@ def _rows_from_acc(accs: np.ndarray, ends: np.ndarray, n: int, dt: float, max_st
     return rows
 
 
+def _failed_row(n: int, status: str) -> dict:
+    nan = [math.nan] * n
+    return {"mise": math.nan, "rms_error": nan, "max_abs_error": nan, "max_abs_torque": nan, "status": status,
+            "t_final": math.nan}
+
+
 def _run_chunk(scenarios: list[Scenario], start: int) -> list[dict]:
     from .fused import I_N
     from .fused import run_batch as run_compiled
@@ -77,16 +84,18 @@ def _run_chunk(scenarios: list[Scenario], start: int) -> list[dict]:
     rows: list[dict | None] = [None] * len(scenarios)
     groups: dict[tuple, list[_Job]] = {}
     for i, sc in enumerate(scenarios):
-        job, python_run = _job(start + i, sc)
+        try:
+            job, python_run = _job(start + i, sc)
+        except InputError as exc:  # e.g. a step above this variant's RK4 stability bound
+            rows[i] = {**_failed_row(len(sc.arm.links or ()), f"invalid ({exc})"), "loop": "none", "wall_time": 0.0}
+            continue
         if job is None:
             arm, controller, reference, kw = python_run
             t0 = time.perf_counter()
             try:
                 row = summary(simulate_closed_loop(arm, controller, reference, **kw))
             except (ArithmeticError, np.linalg.LinAlgError) as exc:  # a numerical failure is a row
-                nan = [math.nan] * arm.n
-                row = {"mise": math.nan, "rms_error": nan, "max_abs_error": nan, "max_abs_torque": nan,
-                       "status": f"failed ({type(exc).__name__}: {exc})", "t_final": math.nan}
+                row = _failed_row(arm.n, f"failed ({type(exc).__name__}: {exc})")
             rows[i] = {**row, "loop": "python", "wall_time": time.perf_counter() - t0}
         else:
             groups.setdefault(job.key, []).append(job)
@@ -107,7 +116,8 @@ def iter_batch(scenarios: Iterable[Scenario], chunk: int = 256) -> Iterator[dict
     Each row holds :func:`flexjoint.metrics.summary`'s keys (mise, rms_error, max_abs_error,
     max_abs_torque, status, t_final), ``loop`` ("compiled-batch" or "python") and ``wall_time``
     (s; for a compiled group, the group's wall time over its size, so the rows add up to the
-    wall time). A diverging run is a row with its status.
+    wall time). A diverging run is a row with its status, and so is a run the engine refuses
+    before it starts (``invalid (...)``, e.g. a step above its RK4 stability bound).
     """
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")

@@ -138,5 +138,64 @@ def compare(scenario, ctrl, cond, out, report, title, sets, jobs) -> None:
     click.echo(f"report: {path}")
 
 
+@main.command(epilog="""\b
+Examples:
+  flexjoint sweep paper-sim1 --out runs/kj --grid drive.K=geomspace(5e3,1e5,9) --grid drive.J=1e-4,2e-4,4e-4
+  flexjoint sweep paper-sim1 --out runs/mc --sample drive.K=uniform(0.8,1.2)* --samples 1000 --seed 1
+  flexjoint sweep paper-sim1 --out runs/mc --backend dask --scheduler tcp://10.0.0.5:8786 ...
+
+\b
+Distributions: uniform(a,b), loguniform(a,b), normal(mean,std); a trailing * makes the draw a
+factor on the scenario's value (one independent factor per joint for a per-joint value).
+Grid values: v1,v2,... (each parsed as TOML, so [1,2,3] is one value), linspace(a,b,n),
+geomspace(a,b,n). Re-running the same command resumes: finished run ids are skipped.""")
+@click.argument("scenario")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Folder of runs.parquet (or runs.csv) and sweep.json.")
+@click.option("--grid", "grid", multiple=True, metavar="KEY=V1,V2,...", help="A grid axis (repeatable; full factorial).")
+@click.option("--sample", "sample", multiple=True, metavar="KEY=DIST", help="A sampled key (repeatable).")
+@click.option("--samples", type=click.IntRange(0), default=0, help="Draws per grid point (with --sample).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the draws.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scenario value in every run.")
+@click.option("--format", "fmt", type=click.Choice(["parquet", "csv"]), default="parquet", show_default=True)
+@click.option("--backend", type=click.Choice(["local", "dask"]), default="local", show_default=True,
+              help="local: every core of this machine; dask: a Dask cluster (the cluster extra).")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="An existing Dask scheduler.")
+@click.option("--workers", type=click.IntRange(1, 1024), default=None, help="Start a local Dask cluster of N workers.")
+@click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Local threads [default: every core].")
+@click.option("--chunk", type=click.IntRange(1), default=None, help="Runs per task [default: 16 local, 4 dask].")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def sweep(scenario, out, grid, sample, samples, seed, sets, fmt, backend, scheduler, workers, threads, chunk,
+          quiet) -> None:
+    """Run SCENARIO over a grid and/or seeded samples of its keys; one row per run in OUT."""
+    from .sweep import run_sweep
+
+    if scheduler or workers:
+        backend = "dask" if backend == "local" and click.get_current_context().get_parameter_source(
+            "backend").name == "DEFAULT" else backend
+    result = run_sweep(scenario, out, grid, sample, samples, seed, fmt, backend, scheduler, workers, chunk, threads,
+                       _overrides(sets), quiet)
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(result.statuses.items()))
+    click.echo(f"{result.runs} runs ({result.skipped} already done, {result.computed} computed; {counts}) "
+               f"in {result.wall_time:.1f} s -> {result.table}")
+
+
+@main.command("sweep-plot")
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--x", "x", required=True, metavar="KEY", help="Varied key on the x axis.")
+@click.option("--y", "y", default=None, metavar="KEY", help="Second varied key: a heatmap over (x, y).")
+@click.option("--metric", default="mise", show_default=True, help="Metric column (mise, max_abs_torque.2, ...).")
+@click.option("--fig", "fig", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="PNG path [default: OUT/sweep_METRIC_vs_X[_Y].png].")
+@click.option("--top", type=click.IntRange(0), default=5, show_default=True, help="Best runs listed.")
+def sweep_plot_cmd(out, x, y, metric, fig, top) -> None:
+    """Plot a finished (or partial) sweep in OUT and print its summary."""
+    from .sweep.plot import summary, sweep_plot
+
+    path = sweep_plot(out, x, metric, y=y, fig_path=fig)
+    click.echo(summary(out, metric, top=top))
+    click.echo(f"figure: {path}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -1,0 +1,96 @@
+"""Where a sweep's runs are computed: in this process (``local``) or on a Dask cluster (``dask``).
+
+Both run the same unit of work, :func:`run_chunk`: validate each run's scenario and hand the
+valid ones to :func:`flexjoint.batch.iter_batch` (the compiled batch engine where it applies),
+so a run gives the same row wherever it is computed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+
+from ..errors import InputError
+from .design import Run
+
+#: What every backend yields: finished (run, metrics row) pairs, a chunk at a time.
+Chunk = list[tuple[Run, dict]]
+
+
+def _invalid_row(exc: InputError) -> dict:
+    return {"mise": math.nan, "status": f"invalid ({exc})", "loop": "none", "wall_time": 0.0}
+
+
+def run_chunk(base_raw: dict, runs: Sequence[Run], threads: int | None = None) -> Chunk:
+    """Metrics rows of ``runs`` (overrides on the raw scenario ``base_raw``).
+
+    A run whose values the scenario schema refuses (a sampled negative stiffness, say) is a
+    row with status ``invalid (...)``; a diverging run is a row with its status.
+    """
+    import numba
+
+    from ..batch import iter_batch
+    from ..scenario import validate_raw
+
+    valid, rows = [], {}
+    for run in runs:
+        try:
+            valid.append((run, validate_raw(base_raw, run.overrides)))
+        except InputError as exc:
+            rows[run.run_id] = _invalid_row(exc)
+    before = numba.get_num_threads()
+    if threads is not None:
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        for (run, _), row in zip(valid, iter_batch([sc for _, sc in valid], chunk=max(1, len(valid)))):
+            rows[run.run_id] = row
+    finally:
+        numba.set_num_threads(before)
+    return [(run, rows[run.run_id]) for run in runs]
+
+
+def local(base_raw: dict, runs: Sequence[Run], chunk: int, threads: int | None = None) -> Iterator[Chunk]:
+    """Chunks of ``chunk`` runs, each on ``threads`` threads of this process (default: all cores)."""
+    for i in range(0, len(runs), chunk):
+        yield run_chunk(base_raw, runs[i:i + chunk], threads)
+
+
+def _client(scheduler: str | None, workers: int | None):
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise InputError("--backend", "dask is not installed; install the cluster extra: "
+                         "pip install 'flexjoint[cluster]'") from None
+    if scheduler is not None:
+        try:
+            return Client(scheduler, timeout="15s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError("--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} ({exc}); "
+                             "give its address as tcp://HOST:PORT") from None
+    cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
+                           dashboard_address=None)
+    return Client(cluster)
+
+
+def dask(base_raw: dict, runs: Sequence[Run], chunk: int, scheduler: str | None = None,
+         workers: int | None = None) -> Iterator[Chunk]:
+    """Chunks computed as Dask tasks on an existing cluster (``scheduler``) or on a local one of
+    ``workers`` processes. A task lost with a killed worker is recomputed by the scheduler on
+    another worker; a task that kills workers repeatedly ends the sweep with an error."""
+    from dask.distributed import as_completed
+
+    client = _client(scheduler, workers)
+    futures = []
+    try:
+        base = client.scatter([base_raw], broadcast=True)[0]
+        futures = [client.submit(run_chunk, base, list(runs[i:i + chunk]), 1, pure=False)
+                   for i in range(0, len(runs), chunk)]
+        for future in as_completed(futures):
+            yield future.result()
+            future.release()
+    finally:
+        client.cancel(futures)
+        cluster = client.cluster
+        client.close()
+        if cluster is not None and scheduler is None:
+            cluster.close()

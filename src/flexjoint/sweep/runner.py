@@ -1,0 +1,235 @@
+"""Running a sweep: skip what is done, compute the rest on a backend, and never lose a row.
+
+The table is rewritten atomically (:func:`flexjoint.sweep.store.write_table`) every few
+seconds and when the sweep ends for any reason, so after Ctrl-C, a killed worker or a crash it
+holds every run that finished. Re-running the same command reads it and skips those run ids.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..errors import FlexjointError, InputError
+from ..scenario import _apply, _read, load_scenario, parse_value, validate_raw
+from . import backends
+from .design import Design, Run, make_design, parse_grid, parse_sample
+from .store import FORMATS, find_table, flatten, read_table, table_path, write_table
+
+EXIT_INTERRUPTED = 130
+EXIT_INCOMPLETE = 4
+BACKENDS = ("local", "dask")
+
+
+class SweepStopped(FlexjointError):
+    """The sweep ended before every run finished; the table holds the finished ones."""
+
+    exit_code = EXIT_INCOMPLETE
+
+
+class SweepInterrupted(SweepStopped):
+    exit_code = EXIT_INTERRUPTED
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """How a sweep ended: the table, its run counts and the wall time of this invocation."""
+
+    table: Path
+    runs: int
+    skipped: int
+    computed: int
+    statuses: dict
+    wall_time: float
+
+
+def _value(value):
+    # a per-joint or matrix value as one line of TOML (JSON's arrays and numbers are TOML too)
+    return json.dumps(value) if isinstance(value, list) else value
+
+
+def row_for(scenario: str, design: Design, run: Run, metrics: dict) -> dict:
+    """The table row of a finished run (see :mod:`flexjoint.sweep.store` for the columns)."""
+    row = {"run_id": run.run_id, "scenario": scenario}
+    row.update({key: _value(run.overrides[key]) for key in design.keys})
+    row.update({"seed": run.seed, "sample": run.sample})
+    row.update(flatten(metrics))
+    return row
+
+
+@contextmanager
+def _sigint(raise_now: bool):
+    """Ctrl-C sets ``stop``; with ``raise_now`` (a backend that waits in Python) it also raises."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame):
+        if stop.is_set() or raise_now:
+            stop.set()
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def plan(scenario: str, grid: list[str], sample: list[str], samples: int, seed: int,
+         overrides: dict | None = None) -> tuple[dict, str, Design]:
+    """The raw base scenario (with ``overrides``), its name and the sweep's design."""
+    base = load_scenario(scenario, overrides)
+    raw, _ = _read(scenario)
+    raw.setdefault("name", Path(str(scenario)).stem)
+    for key, value in (overrides or {}).items():
+        _apply(raw, key, parse_value(value) if isinstance(value, str) else value)
+    design = make_design(base.model_dump(), [parse_grid(g) for g in grid], [parse_sample(s) for s in sample],
+                         samples, seed)
+    for key, values in design.grid.items():  # a bad key or value fails here, before any run
+        for v in values:
+            _check(raw, {key: v}, f"--grid {key}")
+    _check(raw, design.runs[0].overrides, "--sample" if sample else "--grid")
+    return raw, base.name, design
+
+
+def _check(raw: dict, overrides: dict, where: str) -> None:
+    try:
+        validate_raw(raw, overrides)
+    except InputError as exc:
+        problem = exc.problem if exc.field in overrides else str(exc)
+        raise InputError(where, problem) from None
+
+
+def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] = (), samples: int = 0,
+              seed: int = 0, fmt: str = "parquet", backend: str = "local", scheduler: str | None = None,
+              workers: int | None = None, chunk: int | None = None, threads: int | None = None,
+              overrides: dict | None = None, quiet: bool = False, flush_seconds: float = 2.0) -> SweepResult:
+    """Run (or resume) a sweep of ``scenario`` into ``out`` and return how it ended.
+
+    Parameters
+    ----------
+    scenario : str
+        Built-in scenario name or path of a ``.toml`` file.
+    out : Path
+        Folder of ``runs.parquet`` (or ``runs.csv``) and ``sweep.json``.
+    grid, sample : list of str
+        ``key=v1,v2,...`` grid axes and ``key=DIST`` samplers (:mod:`flexjoint.sweep.design`).
+    samples, seed : int
+        Draws per grid point and the seed they come from.
+    fmt : {"parquet", "csv"}
+    backend : {"local", "dask"}
+        ``local`` uses ``threads`` threads of this process (default: every core); ``dask`` uses
+        the cluster at ``scheduler`` or starts ``workers`` local worker processes.
+    chunk : int, optional
+        Runs per unit of work (default 16 local, 4 on Dask). Ctrl-C takes effect between
+        chunks locally.
+
+    Raises
+    ------
+    SweepInterrupted
+        On Ctrl-C, after writing every finished run (exit code 130).
+    SweepStopped
+        When a backend fails (a task killed its workers repeatedly, the cluster went away),
+        after writing every finished run.
+    """
+    t0 = time.perf_counter()
+    if fmt not in FORMATS:
+        raise InputError("--format", f"unknown format {fmt!r}; choose {' or '.join(FORMATS)}")
+    if backend not in BACKENDS:
+        raise InputError("--backend", f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
+    if backend == "local" and (scheduler or workers):
+        raise InputError("--scheduler" if scheduler else "--workers", "applies only to --backend dask")
+    if scheduler and workers:
+        raise InputError("--workers", "starts a local cluster; it cannot be combined with --scheduler")
+    raw, name, design = plan(scenario, list(grid), list(sample), samples, seed, overrides)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    existing = find_table(out)
+    if existing is not None and existing.suffix != f".{fmt}":
+        raise InputError("--format", f"{out} already holds {existing.name}; resume it with --format "
+                         f"{existing.suffix[1:]}, or choose another --out")
+    path = table_path(out, fmt)
+    rows = read_table(path) if existing is not None else []
+    done = {row["run_id"] for row in rows}
+    todo = [run for run in design.runs if run.run_id not in done]
+    _write_record(out, name, design, fmt, backend)
+
+    chunk = chunk or (16 if backend == "local" else 4)
+    if chunk < 1:
+        raise InputError("--chunk", f"must be >= 1, got {chunk}")
+    if backend == "local":
+        source = backends.local(raw, todo, chunk, threads)
+    else:
+        source = backends.dask(raw, todo, chunk, scheduler, workers)
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(design.runs), initial=len(design.runs) - len(todo), unit="run", disable=quiet,
+               dynamic_ncols=True, desc=name, file=sys.stderr)
+    new: list[dict] = []
+    last_flush = time.perf_counter()
+    stopped: SweepStopped | None = None
+    with _sigint(raise_now=backend != "local") as stop:
+        try:
+            for finished in source:
+                new += [row_for(name, design, run, metrics) for run, metrics in finished]
+                bar.update(len(finished))
+                if time.perf_counter() - last_flush >= flush_seconds:
+                    write_table(path, rows + new)
+                    last_flush = time.perf_counter()
+                if stop.is_set():
+                    break
+        except KeyboardInterrupt:
+            stop.set()
+        except FlexjointError:
+            raise
+        except Exception as exc:  # a backend failure: keep what finished, then report
+            stopped = SweepStopped("sweep", f"stopped by {type(exc).__name__}: {exc}")
+        finally:
+            source.close()
+            bar.close()
+            write_table(path, _ordered(rows + new, design))
+    statuses: dict[str, int] = {}
+    ids = {run.run_id for run in design.runs}
+    for row in rows + new:
+        if row["run_id"] in ids:
+            kind = str(row.get("status", "")).split(" ")[0]
+            statuses[kind] = statuses.get(kind, 0) + 1
+    finished = sum(statuses.values())
+    if stop.is_set() and finished < len(design.runs):
+        raise SweepInterrupted("sweep", f"interrupted: {finished} of {len(design.runs)} runs are in {path}; "
+                               "run the same command again to resume")
+    if stopped is not None:
+        raise SweepStopped("sweep", f"{stopped.problem}; {finished} of {len(design.runs)} runs are in {path}; "
+                           "run the same command again to resume")
+    return SweepResult(path, len(design.runs), len(design.runs) - len(todo), len(new), statuses,
+                       time.perf_counter() - t0)
+
+
+def _ordered(rows: list[dict], design: Design) -> list[dict]:
+    position = {run.run_id: i for i, run in enumerate(design.runs)}
+    return sorted(rows, key=lambda row: position.get(row["run_id"], len(position)))
+
+
+def _write_record(out: Path, name: str, design: Design, fmt: str, backend: str) -> None:
+    from ..io import _atomic_write
+
+    record_path = out / "sweep.json"
+    keys = list(design.keys)
+    if record_path.is_file():
+        try:
+            before = json.loads(record_path.read_text()).get("keys", [])
+        except json.JSONDecodeError:
+            before = []
+        keys = [k for k in before if k not in keys] + keys
+    record = {"scenario": name, "format": fmt, "backend": backend, "command": sys.argv[1:],
+              **design.record(), "keys": keys}
+    _atomic_write(record_path, json.dumps(record, indent=2) + "\n")

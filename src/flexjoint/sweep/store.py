@@ -1,0 +1,128 @@
+"""The results table of a sweep: one row per run, written atomically, read back for resuming.
+
+The table lives in ``DIR/runs.parquet`` (or ``DIR/runs.csv``). Its columns:
+
+- ``run_id``: 16 hex digits derived from the resolved parameters (:func:`flexjoint.sweep.design.run_id`);
+- ``scenario``: the base scenario's name;
+- one column per varied key, named as the key (``drive.K``), holding the value the run used
+  (a list value is stored as one line of TOML text, e.g. ``"[100.0, 10.0, 10.0]"``);
+- ``seed`` and ``sample``: the sweep's ``--seed`` and the run's sample index (0 for a pure grid);
+- the metrics of :func:`flexjoint.metrics.summary`, per joint as ``rms_error.1``, ``rms_error.2``, ...;
+- ``status`` (``ok``, ``diverged at t=... s``, ``failed (...)``, ``invalid (...)``), ``loop``
+  and ``wall_time`` (s).
+
+Every write goes to a temporary file in the same folder and is then renamed over the table, so
+a reader (or a crash) never sees a half-written file.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+FORMATS = ("parquet", "csv")
+#: Columns that are text; every other column is a float, except ``seed`` and ``sample`` (integers).
+TEXT_COLUMNS = ("run_id", "scenario", "status", "loop")
+INT_COLUMNS = ("seed", "sample")
+
+
+def table_path(out: Path, fmt: str) -> Path:
+    """``out/runs.parquet`` or ``out/runs.csv``."""
+    return Path(out) / f"runs.{fmt}"
+
+
+def find_table(out: Path) -> Path | None:
+    """The results table in ``out``, whichever format it was written in (None if there is none)."""
+    found = [table_path(out, fmt) for fmt in FORMATS if table_path(out, fmt).is_file()]
+    if len(found) > 1:
+        from ..errors import InputError
+
+        raise InputError("--out", f"{out} holds both runs.parquet and runs.csv; keep one of them")
+    return found[0] if found else None
+
+
+def _columns(rows: list[dict]) -> list[str]:
+    names: list[str] = []
+    seen: set[str] = set()
+    for row in rows:
+        for key in row:
+            if key not in seen:
+                seen.add(key)
+                names.append(key)
+    return names
+
+
+def _cell(value, name: str):
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return None
+    if name in TEXT_COLUMNS or isinstance(value, str):
+        return str(value)
+    if name in INT_COLUMNS:
+        return int(value)
+    return float(value)
+
+
+def write_table(path: Path, rows: list[dict]) -> None:
+    """Write ``rows`` (flat dicts) to ``path`` atomically, in the format its suffix names."""
+    path = Path(path)
+    names = _columns(rows)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        if path.suffix == ".parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            data = {name: [_cell(row.get(name), name) for row in rows] for name in names}
+            pq.write_table(pa.table(data), tmp)
+        else:
+            with open(tmp, "w", newline="") as f:
+                writer = csv.writer(f)
+                writer.writerow(names)
+                for row in rows:
+                    writer.writerow(["" if (c := _cell(row.get(n), n)) is None else repr(c) if isinstance(c, float)
+                                     else c for n in names])
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _parse_csv_cell(text: str, name: str):
+    if text == "":
+        return None
+    if name in TEXT_COLUMNS:
+        return text
+    if name in INT_COLUMNS:
+        return int(text)
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_table(path: Path) -> list[dict]:
+    """The rows of a results table (missing cells are None)."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+
+        return pq.read_table(path).to_pylist()
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        names = next(reader, [])
+        return [{n: _parse_csv_cell(c, n) for n, c in zip(names, cells)} for cells in reader]
+
+
+def flatten(metrics: dict) -> dict:
+    """A metrics row with per-joint lists spread over ``name.1``, ``name.2``, ... columns."""
+    out = {}
+    for key, value in metrics.items():
+        if isinstance(value, (list, tuple)):
+            out.update({f"{key}.{j + 1}": v for j, v in enumerate(value)})
+        else:
+            out[key] = value
+    return out
