@@ -92,9 +92,10 @@ def main() -> None:
         mib = 2.0**20
         grow = (local["peak"] - small["peak"]) / mib
         table_grow = (local["table_bytes"] - small["table_bytes"]) / mib
+        verdict = "met" if grow <= table_grow + 1.0 else "missed"
         print(f"driver peak RSS: {small['peak'] / mib:.0f} MiB at {args.runs // 10} runs, "
-              f"{local['peak'] / mib:.0f} MiB at {args.runs} runs: +{grow:.1f} MiB, "
-              f"against +{table_grow:.1f} MiB of results table in memory ({table_grow / max(grow, 1e-9):.2f}x)")
+              f"{local['peak'] / mib:.0f} MiB at {args.runs} runs: {grow:+.1f} MiB, against {table_grow:+.1f} MiB "
+              f"of results table in memory (growth within the table's own, +1 MiB: {verdict})")
         if not args.skip_dask:
             dask = child(tmp / "dask", args.runs, args.horizon, backend="dask", workers=2)
             over = dask["wall"] / local["wall"] - 1.0

@@ -9,11 +9,12 @@ from flexjoint.errors import InputError
 from flexjoint.scenario import dump_scenario, list_scenarios, load_scenario
 
 PAPER = ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff")
+CALIBRATED = ("paper-sim1-calibrated", "paper-sim2-calibrated")
 
 
 def test_builtin_scenarios_listed_with_provenance():
     names = list_scenarios()
-    for name in PAPER:
+    for name in PAPER + CALIBRATED:
         assert name in names and names[name]
         sc = load_scenario(name)
         assert sc.provenance["source"] and sc.provenance["assumed"]

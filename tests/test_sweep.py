@@ -276,3 +276,21 @@ def test_a_run_refused_before_it_starts_is_a_row(tmp_path):
     rows = {r["drive.K"]: r for r in read_table(res.table)}
     assert rows[1e7]["status"].startswith("invalid (simulation.dt: 0.00025 s exceeds the RK4 stability bound")
     assert rows[1e4]["status"] == "ok" and res.statuses == {"invalid": 1, "ok": 1}
+
+
+def test_a_key_varied_over_numbers_and_lists_is_stored_as_text(tmp_path):
+    rows = [{"run_id": "a", "controller.y0": 0, "initial.preload": False},
+            {"run_id": "b", "controller.y0": "[[1.0, 2.0]]", "initial.preload": True}]
+    for fmt in store.FORMATS:
+        store.write_table(tmp_path / f"runs.{fmt}", rows)
+        back = store.read_table(tmp_path / f"runs.{fmt}")
+        assert [r["controller.y0"] for r in back] == ["0.0", "[[1.0, 2.0]]"], fmt
+        assert [r["initial.preload"] for r in back] == [False, True], fmt
+
+
+def test_an_unreadable_table_is_refused_not_overwritten(tmp_path):
+    (tmp_path / "runs.csv").write_text("something,else\n1,2\n")
+    res = CliRunner().invoke(main, ["sweep", "paper-sim1", "--out", str(tmp_path), "--grid", "drive.K=1e4,2e4",
+                                    "--format", "csv", "--quiet"])
+    assert res.exit_code == 2 and "is not a readable results table (KeyError: 'run_id')" in res.output
+    assert (tmp_path / "runs.csv").read_text() == "something,else\n1,2\n"

@@ -163,7 +163,7 @@ geomspace(a,b,n). Re-running the same command resumes: finished run ids are skip
 @click.option("--scheduler", default=None, metavar="tcp://HOST:PORT", help="An existing Dask scheduler.")
 @click.option("--workers", type=click.IntRange(1, 1024), default=None, help="Start a local Dask cluster of N workers.")
 @click.option("--threads", type=click.IntRange(1, 1024), default=None, help="Local threads [default: every core].")
-@click.option("--chunk", type=click.IntRange(1), default=None, help="Runs per task [default: 16 local, 4 dask].")
+@click.option("--chunk", type=click.IntRange(1), default=None, help="Runs per unit of work (a Dask task) [default: 16].")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def sweep(scenario, out, grid, sample, samples, seed, sets, fmt, backend, scheduler, workers, threads, chunk,
           quiet) -> None:
@@ -188,11 +188,13 @@ def sweep(scenario, out, grid, sample, samples, seed, sets, fmt, backend, schedu
 @click.option("--fig", "fig", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="PNG path [default: OUT/sweep_METRIC_vs_X[_Y].png].")
 @click.option("--top", type=click.IntRange(0), default=5, show_default=True, help="Best runs listed.")
-def sweep_plot_cmd(out, x, y, metric, fig, top) -> None:
+@click.option("--scale", type=click.Choice(["auto", "log", "linear"]), default="auto", show_default=True,
+              help="Axes and colour scale; auto: log where values span more than 2 decades.")
+def sweep_plot_cmd(out, x, y, metric, fig, top, scale) -> None:
     """Plot a finished (or partial) sweep in OUT and print its summary."""
     from .sweep.plot import summary, sweep_plot
 
-    path = sweep_plot(out, x, metric, y=y, fig_path=fig)
+    path = sweep_plot(out, x, metric, y=y, fig_path=fig, log={"auto": None, "log": True, "linear": False}[scale])
     click.echo(summary(out, metric, top=top))
     click.echo(f"figure: {path}")
 

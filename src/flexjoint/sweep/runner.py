@@ -130,7 +130,7 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
         ``local`` uses ``threads`` threads of this process (default: every core); ``dask`` uses
         the cluster at ``scheduler`` or starts ``workers`` local worker processes.
     chunk : int, optional
-        Runs per unit of work (default 16 local, 4 on Dask). Ctrl-C takes effect between
+        Runs per unit of work (default 16). Ctrl-C takes effect between
         chunks locally.
 
     Raises
@@ -158,12 +158,16 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
         raise InputError("--format", f"{out} already holds {existing.name}; resume it with --format "
                          f"{existing.suffix[1:]}, or choose another --out")
     path = table_path(out, fmt)
-    rows = read_table(path) if existing is not None else []
-    done = {row["run_id"] for row in rows}
+    try:
+        rows = read_table(path) if existing is not None else []
+        done = {row["run_id"] for row in rows}
+    except Exception as exc:  # not a table we wrote: never overwrite it
+        raise InputError("--out", f"{path} is not a readable results table ({type(exc).__name__}: {exc}); "
+                         "move it away or choose another --out") from None
     todo = [run for run in design.runs if run.run_id not in done]
     _write_record(out, name, design, fmt, backend)
 
-    chunk = chunk or (16 if backend == "local" else 4)
+    chunk = chunk or 16
     if chunk < 1:
         raise InputError("--chunk", f"must be >= 1, got {chunk}")
     if backend == "local":
@@ -175,15 +179,18 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
     bar = tqdm(total=len(design.runs), initial=len(design.runs) - len(todo), unit="run", disable=quiet,
                dynamic_ncols=True, desc=name, file=sys.stderr)
     new: list[dict] = []
-    last_flush = time.perf_counter()
+    last_flush, interval = time.perf_counter(), flush_seconds
     stopped: SweepStopped | None = None
     with _sigint(raise_now=backend != "local") as stop:
         try:
             for finished in source:
                 new += [row_for(name, design, run, metrics) for run, metrics in finished]
                 bar.update(len(finished))
-                if time.perf_counter() - last_flush >= flush_seconds:
+                if time.perf_counter() - last_flush >= interval:
+                    t_write = time.perf_counter()
                     write_table(path, rows + new)
+                    # rewriting the whole table costs O(rows): keep that under 5 % of the wall time
+                    interval = max(flush_seconds, 20.0 * (time.perf_counter() - t_write))
                     last_flush = time.perf_counter()
                 if stop.is_set():
                     break

@@ -18,6 +18,7 @@ a reader (or a crash) never sees a half-written file.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 from pathlib import Path
@@ -59,30 +60,39 @@ def _cell(value, name: str):
         return None
     if name in TEXT_COLUMNS or isinstance(value, str):
         return str(value)
+    if isinstance(value, bool):
+        return value
     if name in INT_COLUMNS:
         return int(value)
     return float(value)
+
+
+def _column(rows: list[dict], name: str) -> list:
+    cells = [_cell(row.get(name), name) for row in rows]
+    kinds = {type(c) for c in cells if c is not None}
+    if len(kinds) > 1:  # a key varied over numbers and lists (0 and [[...]]): all as TOML text
+        cells = [c if c is None or isinstance(c, str) else json.dumps(c) for c in cells]
+    return cells
 
 
 def write_table(path: Path, rows: list[dict]) -> None:
     """Write ``rows`` (flat dicts) to ``path`` atomically, in the format its suffix names."""
     path = Path(path)
     names = _columns(rows)
+    columns = {name: _column(rows, name) for name in names}
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         if path.suffix == ".parquet":
             import pyarrow as pa
             import pyarrow.parquet as pq
 
-            data = {name: [_cell(row.get(name), name) for row in rows] for name in names}
-            pq.write_table(pa.table(data), tmp)
+            pq.write_table(pa.table(columns), tmp)
         else:
             with open(tmp, "w", newline="") as f:
                 writer = csv.writer(f)
                 writer.writerow(names)
-                for row in rows:
-                    writer.writerow(["" if (c := _cell(row.get(n), n)) is None else repr(c) if isinstance(c, float)
-                                     else c for n in names])
+                for i in range(len(rows)):
+                    writer.writerow([_csv_text(columns[n][i]) for n in names])
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -91,17 +101,27 @@ def write_table(path: Path, rows: list[dict]) -> None:
             tmp.unlink()
 
 
-def _parse_csv_cell(text: str, name: str):
-    if text == "":
-        return None
+def _csv_text(cell) -> str:
+    if cell is None:
+        return ""
+    if isinstance(cell, bool):
+        return "true" if cell else "false"
+    return repr(cell) if isinstance(cell, float) else str(cell)
+
+
+def _parse_csv_column(texts: list[str], name: str) -> list:
+    """Cells of one CSV column, typed as the whole column allows (as :func:`_column` wrote them)."""
     if name in TEXT_COLUMNS:
-        return text
+        return [t if t != "" else None for t in texts]
     if name in INT_COLUMNS:
-        return int(text)
+        return [int(t) if t != "" else None for t in texts]
+    given = [t for t in texts if t != ""]
+    if given and all(t in ("true", "false") for t in given):
+        return [t == "true" if t != "" else None for t in texts]
     try:
-        return float(text)
+        return [float(t) if t != "" else None for t in texts]
     except ValueError:
-        return text
+        return [t if t != "" else None for t in texts]
 
 
 def read_table(path: Path) -> list[dict]:
@@ -114,7 +134,9 @@ def read_table(path: Path) -> list[dict]:
     with open(path, newline="") as f:
         reader = csv.reader(f)
         names = next(reader, [])
-        return [{n: _parse_csv_cell(c, n) for n, c in zip(names, cells)} for cells in reader]
+        body = list(reader)
+    columns = [_parse_csv_column([cells[i] for cells in body], name) for i, name in enumerate(names)]
+    return [dict(zip(names, values)) for values in zip(*columns)] if body else []
 
 
 def flatten(metrics: dict) -> dict:
