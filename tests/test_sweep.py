@@ -294,3 +294,14 @@ def test_an_unreadable_table_is_refused_not_overwritten(tmp_path):
                                     "--format", "csv", "--quiet"])
     assert res.exit_code == 2 and "is not a readable results table (KeyError: 'run_id')" in res.output
     assert (tmp_path / "runs.csv").read_text() == "something,else\n1,2\n"
+
+
+def test_progress_bar_shows_rate_and_eta_unless_quiet(tmp_path):
+    args = ["sweep", "paper-sim1", "--out", str(tmp_path / "p"), "--set", "simulation.t_final=0.05",
+            "--grid", "drive.K=1e4,2e4,3e4"]
+    shown = CliRunner().invoke(main, args)
+    assert shown.exit_code == 0, shown.output
+    bar = shown.stderr.replace("\r", "\n").splitlines()
+    assert any("3/3" in line and ("run/s" in line or "s/run" in line) and "<" in line for line in bar), shown.stderr
+    quiet = CliRunner().invoke(main, [*args[:3], str(tmp_path / "q"), *args[4:], "--quiet"])
+    assert quiet.exit_code == 0 and quiet.stderr == ""

@@ -93,3 +93,14 @@ def test_dask_sweep_survives_a_killed_worker_and_equals_local(tmp_path):
         assert row["drive.K"] == ref["drive.K"] and row["drive.J"] == ref["drive.J"]
         for m in METRICS:
             assert math.isclose(row[m], ref[m], rel_tol=1e-12, abs_tol=1e-300), (m, row[m], ref[m])
+
+
+def test_workers_starts_a_local_cluster_with_the_same_rows(tmp_path):
+    kw = dict(grid=["drive.K=1e4,2e4,4e4"], overrides={"simulation.t_final": 0.2}, quiet=True)
+    local = read_table(run_sweep("paper-sim1", tmp_path / "local", **kw).table)
+    res = run_sweep("paper-sim1", tmp_path / "dask", backend="dask", workers=2, chunk=1, **kw)
+    assert res.statuses == {"ok": 3}
+    got = read_table(res.table)
+    assert [r["run_id"] for r in got] == [r["run_id"] for r in local]
+    for a, b in zip(got, local):
+        assert all(a[m] == b[m] for m in METRICS), (a, b)
