@@ -210,6 +210,7 @@ def test_cli_sweep_writes_the_table_and_reports(tmp_path):
     (["--grid", "drive.K=1,2", "--backend", "local", "--scheduler", "tcp://127.0.0.1:1"],
      "--scheduler: applies only to --backend dask"),
     (["--grid", "drive.K=1,2", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers: starts a local"),
+    (["--grid", "drive.K=1,2", "--backend", "dask", "--threads", "2"], "--threads: applies only to --backend local"),
 ])
 def test_cli_sweep_bad_input_is_one_line_exit_2(tmp_path, extra, field):
     res = CliRunner().invoke(main, ["sweep", "paper-sim1", "--out", str(tmp_path / "o"), *extra])
@@ -255,7 +256,8 @@ def test_ctrl_c_keeps_every_finished_run_and_a_rerun_resumes(tmp_path):
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, (stdout, stderr)
-    assert "Traceback" not in stderr and "interrupted:" in stderr and "run the same command again" in stderr
+    assert "Traceback" not in stderr and "run the same command again to resume" in stderr
+    assert stderr.strip().splitlines()[-1].startswith("flexjoint: error: interrupted: "), stderr
     rows = read_table(out / "runs.parquet")
     assert 2 <= len(rows) < 400 and all(r["status"] == "ok" for r in rows)
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]

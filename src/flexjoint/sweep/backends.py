@@ -7,6 +7,7 @@ so a run gives the same row wherever it is computed.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterator, Sequence
 
@@ -68,7 +69,7 @@ def _client(scheduler: str | None, workers: int | None):
             raise InputError("--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} ({exc}); "
                              "give its address as tcp://HOST:PORT") from None
     cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
-                           dashboard_address=None)
+                           dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster)
 
 

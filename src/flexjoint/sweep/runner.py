@@ -32,6 +32,10 @@ class SweepStopped(FlexjointError):
 
     exit_code = EXIT_INCOMPLETE
 
+    def __init__(self, problem: str):
+        self.problem = problem
+        super().__init__(problem)
+
 
 class SweepInterrupted(SweepStopped):
     exit_code = EXIT_INTERRUPTED
@@ -148,6 +152,9 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
         raise InputError("--backend", f"unknown backend {backend!r}; choose {' or '.join(BACKENDS)}")
     if backend == "local" and (scheduler or workers):
         raise InputError("--scheduler" if scheduler else "--workers", "applies only to --backend dask")
+    if backend == "dask" and threads is not None:
+        raise InputError("--threads", "applies only to --backend local; a Dask worker runs one run at a time per "
+                         "thread (set its threads when starting the worker)")
     if scheduler and workers:
         raise InputError("--workers", "starts a local cluster; it cannot be combined with --scheduler")
     raw, name, design = plan(scenario, list(grid), list(sample), samples, seed, overrides)
@@ -199,7 +206,7 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
         except FlexjointError:
             raise
         except Exception as exc:  # a backend failure: keep what finished, then report
-            stopped = SweepStopped("sweep", f"stopped by {type(exc).__name__}: {exc}")
+            stopped = SweepStopped(f"stopped by {type(exc).__name__}: {exc}")
         finally:
             source.close()
             bar.close()
@@ -212,10 +219,10 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
             statuses[kind] = statuses.get(kind, 0) + 1
     finished = sum(statuses.values())
     if stop.is_set() and finished < len(design.runs):
-        raise SweepInterrupted("sweep", f"interrupted: {finished} of {len(design.runs)} runs are in {path}; "
+        raise SweepInterrupted(f"interrupted: {finished} of {len(design.runs)} runs are in {path}; "
                                "run the same command again to resume")
     if stopped is not None:
-        raise SweepStopped("sweep", f"{stopped.problem}; {finished} of {len(design.runs)} runs are in {path}; "
+        raise SweepStopped(f"{stopped.problem}; {finished} of {len(design.runs)} runs are in {path}; "
                            "run the same command again to resume")
     return SweepResult(path, len(design.runs), len(design.runs) - len(todo), len(new), statuses,
                        time.perf_counter() - t0)
