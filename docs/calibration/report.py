@@ -216,17 +216,34 @@ def section_common_q(out: list[str]) -> int:
     return {"both": len(both), "s2_stable": len(s2_stable), "s1_there": (min(there), max(there)) if there else None}
 
 
+def _weights(value) -> str:
+    if value is None:
+        return "-"
+    return "0" if value in ("0.0", 0, 0.0) else "hold gravity"
+
+
 def section_initial(out: list[str]) -> None:
     out.append("## 6. Initial conditions at the proposed drive\n")
-    out.append("| scenario | preloaded springs | DAFC initial weights | status | MISE | max abs tau_m |")
-    out.append("|---|---|---|---|---|---|")
+    out.append("Pre-loaded springs (theta(0) = (q(0) + K^-1 G) / r) and initial weights that put r G(0), the motor "
+               "torque that holds the arm at the start, on every rule: for the DAFC (y0, paper-sim2 only) and for "
+               "the compensator (f0).\n")
+    out.append("| scenario | preloaded springs | DAFC y0 | compensator f0 | status | MISE | max abs tau_m |")
+    out.append("|---|---|---|---|---|---|---|")
     for sim in ("sim1", "sim2"):
         for r in rows(f"{sim}-initial"):
-            y0 = r.get("controller.y0")
-            w = "-" if y0 is None else ("0" if y0 in ("0.0", 0, 0.0) else "hold gravity (r G(0) on every rule)")
-            out.append(f"| paper-{sim} | {'yes' if r['initial.preload'] else 'no'} | {w} | {r['status'].split(' (')[0]} | "
-                       f"{r['mise']:.3g} | {tau(r):.2f} |")
-    out.append("")
+            out.append(f"| paper-{sim} | {'yes' if r['initial.preload'] else 'no'} | {_weights(r.get('controller.y0'))} | "
+                       f"{_weights(r.get('controller.f0'))} | {r['status'].split(' (')[0]} | {r['mise']:.3g} | "
+                       f"{tau(r):.2f} |")
+    base = {sim: next(r for r in rows(f"{sim}-initial") if not r["initial.preload"]
+                      and _weights(r.get("controller.f0")) == "0" and _weights(r.get("controller.y0")) in ("0", "-"))
+            for sim in ("sim1", "sim2")}
+    s1 = [r for r in rows("sim1-initial") if _weights(r.get("controller.f0")) != "0"]
+    s2 = rows("sim2-initial")
+    st2 = [r["mise"] for r in s2 if ok(r)]
+    out.append(f"\nGravity-holding compensator weights make paper-sim1's MISE "
+               f"{min(r['mise'] for r in s1) / base['sim1']['mise']:.0f}x worse. For paper-sim2, {len(st2)} of {len(s2)} "
+               f"combinations are stable, with MISE {min(st2):.3g} ... {max(st2):.3g} (the zero-weight, relaxed-spring "
+               f"start: {base['sim2']['mise']:.3g}); none of these choices changes the verdict.\n")
 
 
 def section_verify(out: list[str]) -> dict:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates docs/calibration.md: every sweep, figure and number in it (about 12 minutes on
+# Regenerates docs/calibration.md: every sweep, figure and number in it (about 6 minutes on
 # 2 cores with a warm numba cache). Each sweep resumes, so a re-run computes only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -32,12 +32,14 @@ for s in sim1 sim2; do
   $S paper-$s --out runs/$s-commonQ --set drive.B=1e-3 --set drive.K=1e6 --grid "drive.J=1.17e-3,2e-3,3e-3" \
      --grid "drive.r=0.0125,0.015" --grid "controller.Q=[[30,0],[0,1]],[[40,0],[0,1]],[[50,0],[0,1]],[[60,0],[0,1]],[[70,0],[0,1]],[[100,0],[0,1]],[[30,0],[0,10]],[[50,0],[0,10]],[[100,0],[0,10]]"
 done
-# 6. initial conditions at the best set of stage 4 (pre-loaded springs; DAFC weights that hold gravity)
+# 6. initial conditions at the best set of stage 4: pre-loaded springs; initial weights of the DAFC (y0)
+#    and of the compensator (f0) that put r G(0), the motor torque that holds gravity, on every rule
 C="--set drive.K=1e6 --set drive.J=2e-3 --set drive.r=0.015 --set drive.B=1e-3"
 HOLD="[[0,0,0,0,0,0,0,0,0],[2.3183,2.3183,2.3183,2.3183,2.3183,2.3183,2.3183,2.3183,2.3183],[0.42047,0.42047,0.42047,0.42047,0.42047,0.42047,0.42047,0.42047,0.42047]]"
-$S paper-sim1 --out runs/sim1-initial $C --set "controller.Q=[[100,0],[0,1]]" --grid "initial.preload=false,true"
+$S paper-sim1 --out runs/sim1-initial $C --set "controller.Q=[[100,0],[0,1]]" --grid "initial.preload=false,true" \
+   --grid "controller.f0=0,$HOLD"
 $S paper-sim2 --out runs/sim2-initial $C --set "controller.Q=[[30,0],[0,1]]" --grid "initial.preload=false,true" \
-   --grid "controller.y0=0,$HOLD"
+   --grid "controller.y0=0,$HOLD" --grid "controller.f0=0,$HOLD"
 # 7. robustness of that set: every drive value x U(0.95, 1.05), 64 seeded draws per scenario
 for s in sim1 sim2; do
   q=$([ $s = sim1 ] && echo "[[100,0],[0,1]]" || echo "[[30,0],[0,1]]")
