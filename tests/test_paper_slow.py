@@ -60,11 +60,13 @@ def test_reproduce_writes_report(tmp_path):
     res = CliRunner().invoke(main, ["reproduce", "--out", str(out), "--jobs", "1"], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     report = (out / "REPORT.md").read_text()
-    for name in ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff"):
+    for name in ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff", "paper-sim1-calibrated",
+                 "paper-sim2-calibrated"):
         assert f"| `{name}` |" in report
         assert json.loads((out / name / "metrics.json").read_text())["status"]
     assert "1.057e-05" in report and "2.220e-05" in report
     assert "Every assumed value" in report and "## Conclusion" in report
+    assert "- **Calibrated set** (`docs/calibration.md`: K = 1e6" in report
     if json.loads((out / "paper-sim2" / "metrics.json").read_text())["status"] != "ok":
         assert "diverged at t=" in report
     for fig in ("fig3_reference", "fig4_error_sim1", "fig5_torque_sim1", "fig6_fhat_joint2_sim1",

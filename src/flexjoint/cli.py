@@ -79,7 +79,7 @@ def run(scenario: str, out: Path | None, sets: tuple[str, ...], no_figures: bool
 @click.option("--jobs", type=click.IntRange(1, 64), default=2, show_default=True,
               help="Scenarios run in parallel processes.")
 def reproduce(out: Path, jobs: int) -> None:
-    """Run the four paper scenarios and write REPORT.md with figures."""
+    """Run the paper scenarios and the calibrated ones, and write REPORT.md with figures."""
     from .report import reproduce as run_reproduction
 
     report = run_reproduction(out, jobs=jobs, echo=click.echo)

@@ -19,6 +19,8 @@ import scipy
 from .fuzzy import RULES
 
 SCENARIOS = ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff")
+#: The drive set and Q of docs/calibration.md, the one found to reproduce both reported MISE values.
+CALIBRATED = ("paper-sim1-calibrated", "paper-sim2-calibrated")
 #: MISE values the paper reports (Sec. 6); the FL-only and stiff runs have no paper value.
 PAPER_MISE = {"paper-sim1": 1.057e-5, "paper-sim2": 2.22e-5}
 #: Fig. 8's plotted torque range, N m (read off the figure; NOTES.md).
@@ -64,6 +66,10 @@ def _vibration_and_bias(result, window: float = 5.0, smooth: float = 0.25) -> tu
 
 def _fmt(x: float) -> str:
     return "—" if x is None or not np.isfinite(x) else f"{x:.3e}"
+
+
+def _diag(q: list) -> str:
+    return f"diag({q[0][0]:g}, {q[1][1]:g})" if q[0][1] == q[1][0] == 0 else str(q)
 
 
 def _status(result) -> str:
@@ -235,15 +241,16 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
         "| scenario | what it runs | paper MISE | our MISE | ours / paper | status | max abs(τ_m) per joint (N·m) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in SCENARIOS:
+    for name in [n for n in SCENARIOS + CALIBRATED if n in results]:
         r = results[name]
-        paper = PAPER_MISE.get(name.removesuffix("-stiff"))
+        paper = PAPER_MISE.get(name.removesuffix("-stiff").removesuffix("-calibrated"))
         ours = m[name]["mise"] if not r.diverged else float("nan")
         ratio = f"{ours / paper:.2f}" if paper and np.isfinite(ours) else "—"
         torque = ", ".join(f"{x:.3g}" for x in m[name]["max_abs_torque"])
         lines.append(f"| `{name}` | {scenarios[name].controller.kind} | {_fmt(paper)} | {_fmt(ours)} | {ratio} | "
                      f"{_status(r)} | {torque} |")
-    lines += ["", "The stiff run is compared with the paper's Simulation 2 value. MISE is eq. (64), (1/T)∫(e₁² + e₂² + e₃²)dt in rad², over the simulated horizon "
+    lines += ["", "The stiff run is compared with the paper's Simulation 2 value; the calibrated runs use the drive set "
+              "and Q that `docs/calibration.md` in the flexjoint repository proposes. MISE is eq. (64), (1/T)∫(e₁² + e₂² + e₃²)dt in rad², over the simulated horizon "
               "(20 s unless the run diverged; a diverged run has no MISE)."]
 
     # Discussion, computed from the runs
@@ -286,6 +293,22 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
         lines.append(f"- In `paper-sim2-stiff` the (Z,Z) weights of joint 2 drift in opposite directions over the last "
                      f"5 s (f̂: {fz:.3g} N·m/s, ŷ: {yz:.3g} N·m/s): the two adaptive laws trade the same static "
                      "torque between them, so neither settles to a constant (Fig. 9).")
+
+    cal = [results[n] for n in CALIBRATED if n in results]
+    if len(cal) == 2:
+        c1, c2 = cal
+        if c1.diverged or c2.diverged:
+            lines.append(f"- **Calibrated set**: paper-sim1-calibrated {_status(c1)}, paper-sim2-calibrated {_status(c2)}.")
+        else:
+            lines.append(f"- **Calibrated set** (`docs/calibration.md`: K = 1e6 N·m/rad, J = 2e-3 kg·m², r = 0.015, "
+                         f"B = 1e-3 N·m·s/rad; Q = {_diag(scenarios['paper-sim1-calibrated'].controller.Q)} for "
+                         f"Simulation 1, {_diag(scenarios['paper-sim2-calibrated'].controller.Q)} for Simulation 2): MISE "
+                         f"{m['paper-sim1-calibrated']['mise'] / PAPER_MISE['paper-sim1']:.2f}× and "
+                         f"{m['paper-sim2-calibrated']['mise'] / PAPER_MISE['paper-sim2']:.2f}× the paper's, motor "
+                         f"torques {min(c1.tau.min(), c2.tau.min()):.2f} … {max(c1.tau.max(), c2.tau.max()):.2f} N·m. "
+                         "It is the proposed one of the few drive sets the study found on which both reported numbers "
+                         "hold within a factor 2, and it needs a different Q for each controller; at this stiffness the joints are nearly rigid, so "
+                         "the match comes from Q, not from the flexibility (the study's caveats).")
 
     lines += ["", "## Conclusion: what our runs support", ""]
     if not s1.diverged and not s1n.diverged:
@@ -352,7 +375,8 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
 
 
 def reproduce(out: Path, jobs: int = 2, echo=print) -> Path:
-    """Run the paper scenarios (``jobs`` in parallel), write each run and REPORT.md.
+    """Run the paper scenarios and the calibrated ones (``jobs`` in parallel), write each run and
+    REPORT.md.
 
     A diverged scenario is reported as such; the job still finishes.
     """
@@ -361,7 +385,8 @@ def reproduce(out: Path, jobs: int = 2, echo=print) -> Path:
     start = time.perf_counter()
     results, scenarios = {}, {}
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for name, sc, result in pool.map(_run_one, SCENARIOS, [str(out)] * len(SCENARIOS)):
+        names = SCENARIOS + CALIBRATED
+        for name, sc, result in pool.map(_run_one, names, [str(out)] * len(names)):
             results[name], scenarios[name] = result, sc
             echo(f"{name}: {result.status}, MISE={result.metrics['mise']:.4g}, {result.meta['wall_time']:.1f} s")
         # the report's figures are drawn by the workers while this process runs the diagnostics
