@@ -168,11 +168,12 @@ geomspace(a,b,n). Re-running the same command resumes: finished run ids are skip
 def sweep(scenario, out, grid, sample, samples, seed, sets, fmt, backend, scheduler, workers, threads, chunk,
           quiet) -> None:
     """Run SCENARIO over a grid and/or seeded samples of its keys; one row per run in OUT."""
+    from click.core import ParameterSource
+
     from .sweep import run_sweep
 
-    if scheduler or workers:
-        backend = "dask" if backend == "local" and click.get_current_context().get_parameter_source(
-            "backend").name == "DEFAULT" else backend
+    if (scheduler or workers) and click.get_current_context().get_parameter_source("backend") is ParameterSource.DEFAULT:
+        backend = "dask"  # --scheduler or --workers alone mean the Dask backend
     result = run_sweep(scenario, out, grid, sample, samples, seed, fmt, backend, scheduler, workers, chunk, threads,
                        _overrides(sets), quiet)
     counts = ", ".join(f"{v} {k}" for k, v in sorted(result.statuses.items()))

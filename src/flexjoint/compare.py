@@ -10,7 +10,6 @@ still run.
 from __future__ import annotations
 
 import csv
-import os
 import tomllib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .errors import InputError
+from .io import atomic_path
 from .scenario import load_scenario
 
 #: Samples kept per run for the overlay figures.
@@ -140,14 +140,12 @@ def write_csv(rows: list[dict], path: Path) -> None:
     n = len(rows[0]["max_abs_error"])
     head = ["controller", "condition", "mise"] + [f"max_abs_e_{j + 1}" for j in range(n)]
     head += [f"max_abs_tau_{j + 1}" for j in range(n)] + ["status", "wall_time"]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(head)
         for r in rows:
             w.writerow([r["controller"], r["condition"], f"{r['mise']:.6e}"] + [f"{v:.6e}" for v in r["max_abs_error"]]
                        + [f"{v:.6e}" for v in r["max_abs_torque"]] + [r["status"], f"{r['wall_time']:.3f}"])
-    os.replace(tmp, path)
 
 
 def compare(scenario: str, controller_names: list[str], condition_names: list[str], out: Path,

@@ -12,6 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .io import write_text_atomic  # noqa: E402
+
 ROBUST_SUFFIXES = ("sigma", "proj")
 #: A run that stays bounded but whose largest joint error exceeds this has lost tracking, rad.
 LOST_TRACKING = 0.5
@@ -185,7 +187,5 @@ def write_report(rows: list[dict], scenario: str, ctrl_names: list[str], cond_na
     lines += ["", "## Tracking error and torque, per condition", ""]
     for k in cond_names:
         lines += [f"### {k}", "", f"![{k}]({rel(figures / f'overlay-{k}.png')})", ""]
-    tmp = Path(report).with_name(Path(report).name + ".tmp")
     Path(report).parent.mkdir(parents=True, exist_ok=True)
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, report)
+    write_text_atomic(Path(report), "\n".join(lines) + "\n")

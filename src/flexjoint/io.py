@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +14,23 @@ from .results import SimulationResult
 from .scenario import Scenario, dump_scenario
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write to; on success it replaces ``path`` in one
+    rename, on failure it is removed. Readers see the old file or the new one, never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through :func:`atomic_path`."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def timeseries_columns(result: SimulationResult) -> tuple[list[str], np.ndarray]:
@@ -40,14 +55,13 @@ def write_run(result: SimulationResult, scenario: Scenario, out: Path, figures: 
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(out / "scenario.toml", dump_scenario(scenario))
+    write_text_atomic(out / "scenario.toml", dump_scenario(scenario))
     metrics = dict(result.metrics)
     metrics["meta"] = {k: v for k, v in result.meta.items() if isinstance(v, (int, float, str))}
-    _atomic_write(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     names, table = timeseries_columns(result)
-    tmp = out / "timeseries.csv.tmp"
-    np.savetxt(tmp, table, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
-    os.replace(tmp, out / "timeseries.csv")
+    with atomic_path(out / "timeseries.csv") as tmp:
+        np.savetxt(tmp, table, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
     if figures:
         from .plots import run_figures
 

@@ -17,6 +17,7 @@ import numpy as np
 import scipy
 
 from .fuzzy import RULES
+from .io import write_text_atomic
 
 SCENARIOS = ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff")
 #: The drive set and Q of docs/calibration.md, the one found to reproduce both reported MISE values.
@@ -368,9 +369,7 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
     for stem, rel in figs.items():
         lines += [f"### {captions.get(stem, stem)}", "", f"![{stem}]({rel})", ""]
     path = out / "REPORT.md"
-    tmp = path.with_name("REPORT.md.tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path
 
 

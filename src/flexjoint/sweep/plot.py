@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from ..errors import InputError
+from .store import columns as _columns
 from .store import find_table, read_table
 
 #: Columns every table has; with the per-joint metrics, the columns that are not parameters.
@@ -241,10 +242,6 @@ def _read(out: Path) -> list[dict]:
     if path is None:
         raise InputError("--out", f"no results table (runs.parquet or runs.csv) in {out}; run flexjoint sweep first")
     return read_table(path)
-
-
-def _columns(rows: list[dict]) -> list[str]:
-    return list(dict.fromkeys(k for row in rows for k in row))
 
 
 def _is_number(value) -> bool:

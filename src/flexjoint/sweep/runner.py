@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FlexjointError, InputError
+from ..io import write_text_atomic
 from ..scenario import _apply, _read, load_scenario, parse_value, validate_raw
 from . import backends
 from .design import Design, Run, make_design, parse_grid, parse_sample
@@ -234,8 +235,6 @@ def _ordered(rows: list[dict], design: Design) -> list[dict]:
 
 
 def _write_record(out: Path, name: str, design: Design, fmt: str, backend: str) -> None:
-    from ..io import _atomic_write
-
     record_path = out / "sweep.json"
     keys = list(design.keys)
     if record_path.is_file():
@@ -246,4 +245,4 @@ def _write_record(out: Path, name: str, design: Design, fmt: str, backend: str) 
         keys = [k for k in before if k not in keys] + keys
     record = {"scenario": name, "format": fmt, "backend": backend, "command": sys.argv[1:],
               **design.record(), "keys": keys}
-    _atomic_write(record_path, json.dumps(record, indent=2) + "\n")
+    write_text_atomic(record_path, json.dumps(record, indent=2) + "\n")

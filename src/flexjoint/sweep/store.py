@@ -23,6 +23,8 @@ import math
 import os
 from pathlib import Path
 
+from ..io import atomic_path
+
 FORMATS = ("parquet", "csv")
 #: Columns that are text; every other column is a float, except ``seed`` and ``sample`` (integers).
 TEXT_COLUMNS = ("run_id", "scenario", "status", "loop")
@@ -44,15 +46,9 @@ def find_table(out: Path) -> Path | None:
     return found[0] if found else None
 
 
-def _columns(rows: list[dict]) -> list[str]:
-    names: list[str] = []
-    seen: set[str] = set()
-    for row in rows:
-        for key in row:
-            if key not in seen:
-                seen.add(key)
-                names.append(key)
-    return names
+def columns(rows: list[dict]) -> list[str]:
+    """Every column of ``rows``, in order of first appearance."""
+    return list(dict.fromkeys(k for row in rows for k in row))
 
 
 def _cell(value, name: str):
@@ -78,27 +74,22 @@ def _column(rows: list[dict], name: str) -> list:
 def write_table(path: Path, rows: list[dict]) -> None:
     """Write ``rows`` (flat dicts) to ``path`` atomically, in the format its suffix names."""
     path = Path(path)
-    names = _columns(rows)
-    columns = {name: _column(rows, name) for name in names}
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    names = columns(rows)
+    cells = {name: _column(rows, name) for name in names}
+    with atomic_path(path) as tmp:
         if path.suffix == ".parquet":
             import pyarrow as pa
             import pyarrow.parquet as pq
 
-            pq.write_table(pa.table(columns), tmp)
+            pq.write_table(pa.table(cells), tmp)
         else:
             with open(tmp, "w", newline="") as f:
                 writer = csv.writer(f)
                 writer.writerow(names)
                 for i in range(len(rows)):
-                    writer.writerow([_csv_text(columns[n][i]) for n in names])
+                    writer.writerow([_csv_text(cells[n][i]) for n in names])
         with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+            os.fsync(f.fileno())  # the rows reach the disk before the rename publishes them
 
 
 def _csv_text(cell) -> str:
