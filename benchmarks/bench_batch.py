@@ -14,6 +14,7 @@ Run: ``python benchmarks/bench_batch.py [--runs 1000] [--horizon 20] [--seed 0]`
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numba
@@ -21,6 +22,8 @@ import numpy as np
 
 from flexjoint import load_scenario, simulate
 from flexjoint.batch import run_batch
+from flexjoint.specialised import MIN_STEPS
+from flexjoint.specialised.lanes import LANES
 
 TARGET_1000 = 30.0  # s wall for 1000 runs of paper-sim1 on 2 cores (issue 4)
 
@@ -58,11 +61,16 @@ def main() -> None:
     ap.add_argument("--horizon", type=float, default=20.0)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    print(f"threads: {numba.get_num_threads()}")
+    # the short runs of the linearity fits would otherwise take the general loop (auto mode)
+    os.environ.setdefault("FLEXJOINT_SPECIALISE", "always")
+    print(f"threads: {numba.get_num_threads()}, FLEXJOINT_SPECIALISE={os.environ['FLEXJOINT_SPECIALISE']}")
 
+    # long enough for the specialised code (flexjoint.specialised.MIN_STEPS) and as many runs as
+    # its SIMD lanes, so what the timed batch runs is compiled here
+    warm = MIN_STEPS * load_scenario("paper-sim1").simulation.dt
     start = time.perf_counter()
-    run_batch(variants(2, args.seed + 1, 0.01))
-    print(f"compile + warm-up (first batch, 2 runs of 0.01 s): {time.perf_counter() - start:.2f} s")
+    run_batch(variants(LANES, args.seed + 1, warm))
+    print(f"compile + warm-up (first batch, {LANES} runs of {warm:g} s): {time.perf_counter() - start:.2f} s")
 
     start = time.perf_counter()
     scenarios = variants(args.runs, args.seed, args.horizon)

@@ -114,6 +114,18 @@ def test_reference_and_fast_engines_agree_over_short_horizon():
     np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
 
 
+#: Named controllers whose compiled form is the general loop only (Taylor-mode dynamics).
+GENERAL_ONLY = {"efl", "pd-ff"}
+
+
+@pytest.fixture(params=["general", "specialised"])
+def code(request, monkeypatch):
+    """Run a test with the fast engine's general loop, then with specialised code
+    (flexjoint.specialised) wherever the structure has it."""
+    monkeypatch.setenv("FLEXJOINT_SPECIALISE", "always" if request.param == "specialised" else "never")
+    return request.param
+
+
 def _engines(overrides):
     from flexjoint import load_scenario, simulate
 
@@ -129,15 +141,16 @@ def _named_controllers():
 
 
 @pytest.mark.parametrize("name", list(_named_controllers()))
-def test_compiled_loop_matches_the_numpy_reference(name):
-    """Every named controller runs in the compiled loop and gives the NumPy reference's states
-    within 1e-9 (relative) over 1 s of paper-sim1."""
+def test_compiled_loop_matches_the_numpy_reference(name, code):
+    """Every named controller runs in the compiled loop (general and specialised code) and gives
+    the NumPy reference's states within 1e-9 (relative) over 1 s of paper-sim1."""
     # The literal Simulation 2 law (alpha = gamma = 5000) amplifies rounding differences by about
     # e^(600 t): any two correct implementations part by 1e-9 after ~0.07 s, so the dafc family is
     # compared over 0.05 s (its divergence time is compared below and in test_paper_slow.py).
     horizon = 0.05 if name.startswith("dafc") else 1.0
     fast, ref = _engines({"simulation.t_final": horizon, "controller": _named_controllers()[name]})
     assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
+    assert fast.meta["code"] == ("general" if name in GENERAL_ONLY else code)
     assert fast.status == ref.status
     scale = np.abs(ref.x).max()
     assert np.abs(fast.x - ref.x).max() < 1e-9 * scale
@@ -155,24 +168,35 @@ def test_compiled_loop_matches_the_numpy_reference(name):
     {"reference.kind": "sine", "reference.amplitude": 0.3, "reference.frequency": 0.5, "controller.kind": "fl"},
     {"reference.kind": "septic", "controller.sigma_mod": 0.5, "controller.weight_bound": 0.05},
 ], ids=["step", "sine-dist", "noise-sat", "zoh-noise-mismatch-payload", "sine-ref", "septic-robust"])
-def test_compiled_loop_matches_under_conditions(overrides):
+def test_compiled_loop_matches_under_conditions(overrides, code):
     fast, ref = _engines({"simulation.t_final": 0.25, **overrides})
-    assert fast.meta["loop"] == "compiled"
+    assert fast.meta["loop"] == "compiled" and fast.meta["code"] == code
     assert fast.status == ref.status
     assert np.abs(fast.x - ref.x).max() < 1e-9 * np.abs(ref.x).max()
 
 
-def test_compiled_loop_keeps_a_diverging_run():
+def test_compiled_loop_keeps_a_diverging_run(code):
     fast, ref = _engines({"simulation.t_final": 0.5, "controller": _named_controllers()["dafc-comp"]})
+    assert fast.meta["code"] == code
     # the runaway's last peak differs in its 3rd digit; the step at which it stops does not
     assert fast.status.startswith("diverged at t=") and fast.status.split(" (")[0] == ref.status.split(" (")[0]
     assert fast.t[-1] == ref.t[-1] and fast.t.size == ref.t.size
 
 
-@pytest.mark.parametrize("rigid", [presets.planar_two_link(), presets.random_arm(5, seed=3)], ids=["2dof", "5dof"])
-def test_compiled_loop_matches_the_numpy_reference_on_any_arm(rigid):
-    """The compiled loop is general in n: FL (17) + compensator (18)/(35) on a planar 2-dof arm and a
-    random 5-dof arm with full inertia tensors gives the NumPy reference's states."""
+def _right_angled(rigid):
+    from dataclasses import replace
+
+    return replace(rigid, links=tuple(replace(ln, alpha=a) for ln, a in zip(rigid.links, (np.pi / 2, 0.0, -np.pi / 2))))
+
+
+@pytest.mark.parametrize("rigid", [presets.planar_two_link(), _right_angled(presets.random_arm(3, seed=8)),
+                                   presets.random_arm(3, seed=8), presets.random_arm(5, seed=3)],
+                         ids=["2dof", "3dof-right-angled", "3dof-random", "5dof"])
+def test_compiled_loop_matches_the_numpy_reference_on_any_arm(rigid, code):
+    """The compiled loop is general in n: FL (17) + compensator (18)/(35) on a planar 2-dof arm and
+    random 3- and 5-dof arms with full inertia tensors, COMs and offsets gives the NumPy
+    reference's states. Specialised code covers the first two; general twists and 5 joints are
+    beyond it (flexjoint.specialised.structure), so those run general code either way."""
     from flexjoint.dynamics import mass_and_bias as numpy_terms
     from flexjoint.model import Drive, FlexibleArm
     from flexjoint.reference import Cubic
@@ -188,6 +212,8 @@ def test_compiled_loop_matches_the_numpy_reference_on_any_arm(rigid):
         runs[engine] = simulate_closed_loop(arm, ctrl, ref, t_final=0.2, solver=RK4(1e-4), x0=x0, engine=engine)
     fast, slow = runs["fast"], runs["reference"]
     assert fast.meta["loop"] == "compiled" and slow.meta["loop"] == "python"
+    specialisable = n <= 3 and np.allclose(np.sin(2 * rigid._dh[:, 2]), 0.0)
+    assert fast.meta["code"] == (code if specialisable else "general")
     assert fast.status == slow.status == "ok"
     assert np.abs(fast.x - slow.x).max() < 1e-9 * np.abs(slow.x).max()
     np.testing.assert_allclose(fast.z, slow.z, rtol=0, atol=1e-9 * max(1.0, np.abs(slow.z).max()))

@@ -102,7 +102,7 @@ def _run_chunk(scenarios: list[Scenario], start: int) -> list[dict]:
     for jobs in groups.values():
         dt, steps, every, hold, max_state = jobs[0].grid
         t0 = time.perf_counter()
-        accs, ends = run_compiled(np.array([j.s0 for j in jobs]), dt, steps, every, hold, max_state,
+        accs, ends, _ = run_compiled(np.array([j.s0 for j in jobs]), dt, steps, every, hold, max_state,
                                   np.array([j.pf for j in jobs]), jobs[0].pi)
         share = (time.perf_counter() - t0) / len(jobs)
         for job, row in zip(jobs, _rows_from_acc(accs, ends, int(jobs[0].pi[I_N]), dt, max_state)):

@@ -192,13 +192,13 @@ def _fuzzy_joint(z, zo, x1, x2, scale1, scale2, two_s2, xp2, sign, leakage, boun
     b = x2 / scale2
     ma0, ma1, ma2 = _mu_p(a), math.exp(-a * a / two_s2), _mu_p(-a)
     mb0, mb1, mb2 = _mu_p(b), math.exp(-b * b / two_s2), _mu_p(-b)
-    total = (ma0 + ma1 + ma2) * (mb0 + mb1 + mb2)
+    inv = 1.0 / ((ma0 + ma1 + ma2) * (mb0 + mb1 + mb2))
     out = 0.0
     for i in range(3):
-        mi = ma0 if i == 0 else (ma1 if i == 1 else ma2)
+        mi = (ma0 if i == 0 else (ma1 if i == 1 else ma2)) * inv
         for k in range(3):
             mk = mb0 if k == 0 else (mb1 if k == 1 else mb2)
-            psi = mi * mk / total
+            psi = mi * mk
             out += z[zo + 3 * i + k] * psi
             dz[zo + 3 * i + k] = sign * (xp2 * psi) - leakage * z[zo + 3 * i + k]
     if bound < math.inf:
@@ -363,11 +363,24 @@ def _unmanaged(a):
     Every array a compiled call receives costs an atomic increment and decrement of its
     reference count; in the RK4 loop that is about a fifth of the run time. Views made by
     ``carray`` carry no reference count, so the loop hands those to the right-hand side. They
-    are valid while ``a`` is, i.e. for the duration of :func:`_loop`.
+    are valid while ``a`` is: :func:`_loop` keeps the arrays it allocates alive to its end
+    (:func:`_keep_alive`).
     """
     if not a.flags.c_contiguous:
         raise ValueError("the compiled loop needs C-contiguous arrays")
     return carray(_address_to_pointer(a.ctypes.data, a), a.shape)
+
+
+@njit(cache=True, error_model="numpy")
+def _keep_alive(*arrays):
+    """Nothing; a use of ``arrays`` that keeps them allocated until this point.
+
+    numba frees an array right after its last use in the function's IR. The loop works on
+    :func:`_unmanaged` views of arrays it allocates, so without a later use their memory would
+    go back to the allocator before the loop runs (and be handed out again, e.g. to another
+    thread of :func:`_batch`, while the loop still writes to it).
+    """
+    return len(arrays)
 
 
 @njit(cache=True, error_model="numpy")
@@ -443,6 +456,7 @@ def _loop(s0, dt, steps, every, hold, max_state, noise, pf, pi, keep, ts, ss, us
                 k_out += 1
             break
         s[:] = tmp
+    _keep_alive(w_own, s_own, buf, dz_own)
     return k_out, k, status, peak
 
 
@@ -460,14 +474,45 @@ def _batch(s0s, dt, steps, every, hold, max_state, noise, pfs, pi, accs, ends):
         ends[b, 0], ends[b, 1], ends[b, 2], ends[b, 3] = k_out, k, status, peak
 
 
-def run_batch(s0s, dt, steps, every, hold, max_state, pfs, pi) -> tuple[np.ndarray, np.ndarray]:
-    """Run :func:`_batch`; returns (accs (B, 4 + 4n), ends (B, 4))."""
+def _specialised(pf, pi, steps):
+    """The specialised module for this plan (:mod:`flexjoint.specialised`), or None."""
+    from . import specialised
+
+    return specialised.module_for(pf, pi) if specialised.wanted(steps) else None
+
+
+def run_batch(s0s, dt, steps, every, hold, max_state, pfs, pi) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Run :func:`_batch` (or a specialised module's, for each group of rows it serves); returns
+    (accs (B, 4 + 4n), ends (B, 4), per row the code that ran: "general", "specialised" or, for
+    groups of at least ``LANES`` rows, "specialised-lanes" (:mod:`flexjoint.specialised.lanes`))."""
+    from . import specialised
+
     n = int(pi[I_N])
+    s0s = np.ascontiguousarray(s0s, dtype=float)
+    pfs = np.ascontiguousarray(pfs, dtype=float)
     accs = np.zeros((s0s.shape[0], ACC_HEAD + 4 * n))
     ends = np.zeros((s0s.shape[0], 4))
-    _batch(np.ascontiguousarray(s0s, dtype=float), dt, steps, every, hold, max_state, np.zeros((1, 4 * n)),
-           np.ascontiguousarray(pfs), pi, accs, ends)
-    return accs, ends
+    codes = ["general"] * s0s.shape[0]
+    groups: dict = {}
+    for b in range(s0s.shape[0]):
+        key = specialised.structure(pfs[b], pi) if specialised.wanted(steps) else None
+        groups.setdefault(key, []).append(b)
+    for key, rows in groups.items():
+        module = specialised.module_for(pfs[rows[0]], pi) if key is not None else None
+        acc, end = accs[rows], ends[rows]
+        if module is None:
+            _batch(s0s[rows], dt, steps, every, hold, max_state, np.zeros((1, 4 * n)), pfs[rows], pi, acc, end)
+        elif len(rows) >= module.LANES:  # SIMD over runs; a short last group of lanes repeats a run
+            module._batch_lanes(s0s[rows], dt, steps, every, hold, max_state, module.extend(pfs[rows]), acc, end)
+            for b in rows:
+                codes[b] = "specialised-lanes"
+        else:
+            module._batch(s0s[rows], dt, steps, every, hold, max_state, np.zeros((1, 4 * n)), module.extend(pfs[rows]),
+                          pi, acc, end)
+            for b in rows:
+                codes[b] = "specialised"
+        accs[rows], ends[rows] = acc, end
+    return accs, ends, codes
 
 
 def _parts(controller) -> list:
@@ -591,13 +636,18 @@ def with_conditions(compiled: dict, tau_max, noisy: bool) -> tuple[np.ndarray, n
 
 
 def run_fused(compiled: dict, s0, dt, steps, every, hold, max_state, noise, tau_max, n):
-    """Run :func:`_loop`; returns (t, s, tau, q_ref, dq_ref, last step, status code, peak)."""
+    """Run :func:`_loop`, or the specialised module's (:mod:`flexjoint.specialised`) when there is
+    one and the run is long enough; returns (t, s, tau, q_ref, dq_ref, last step, status code,
+    peak, "specialised" or "general")."""
     n_out = steps // every + 1
     m = s0.size
     ts, ss, us = np.empty(n_out), np.empty((n_out, m)), np.empty((n_out, n))
     qr, dqr = np.empty((n_out, n)), np.empty((n_out, n))
     pf, pi = with_conditions(compiled, tau_max, noise is not None)
-    k_out, k, status, peak = _loop(np.ascontiguousarray(s0, dtype=float), dt, steps, every, hold, max_state,
-                                   _noise_table(noise, steps, hold, n), pf, pi, True, ts, ss, us, qr, dqr,
-                                   np.zeros(ACC_HEAD + 4 * n))
-    return ts[:k_out], ss[:k_out], us[:k_out], qr[:k_out], dqr[:k_out], k, status, peak
+    module = _specialised(pf, pi, steps)
+    loop = _loop if module is None else module._loop
+    k_out, k, status, peak = loop(np.ascontiguousarray(s0, dtype=float), dt, steps, every, hold, max_state,
+                                  _noise_table(noise, steps, hold, n), pf if module is None else module.extend(pf),
+                                  pi, True, ts, ss, us, qr, dqr, np.zeros(ACC_HEAD + 4 * n))
+    code = "general" if module is None else "specialised"
+    return ts[:k_out], ss[:k_out], us[:k_out], qr[:k_out], dqr[:k_out], k, status, peak, code

@@ -249,9 +249,10 @@ def _run_compiled(compiled, arm, dt, t_final, s0, control_rate, output_dt, max_s
     from .fused import run_fused
 
     steps, every, hold = _rk4_grid(arm, dt, t_final, s0, control_rate, output_dt, meta)
-    t, s, tau, q_ref, dq_ref, k, code, peak = run_fused(compiled, s0, dt, steps, every, hold or 0, max_state, noise,
-                                                        tau_max, arm.n)
+    t, s, tau, q_ref, dq_ref, k, code, peak, kind = run_fused(compiled, s0, dt, steps, every, hold or 0, max_state,
+                                                              noise, tau_max, arm.n)
     meta["steps"] = k
+    meta["code"] = kind
     return t, s, tau, compiled_status(code, k, dt, peak, max_state), q_ref, dq_ref
 
 

@@ -1,0 +1,259 @@
+"""The right-hand side and RK4 loop over a lane axis: LANES runs advanced together, in SIMD.
+
+A batch of parameter variants is the same arithmetic on different numbers, which is what vector
+units do. The statements of :mod:`.rhs` are printed as loops over ``l in range(LANES)``, each
+value of run ``l`` at ``G[offset + l]`` of one flat workspace ``G`` (parameters, state in,
+derivative out, torques, and a slot for every value that crosses from one loop to the next),
+every offset a literal. LLVM vectorises such loops, but not the calls of ``math.cos``,
+``math.sin`` and ``math.exp`` (numba has no vector math library here), so the statements are
+cut into segments: arithmetic loops, which vectorise, and loops of calls, which stay scalar.
+No fast-math: every lane computes exactly what the scalar code computes.
+
+:func:`driver` is the RK4 loop of :func:`flexjoint.fused._loop` per lane (same stages, same
+output samples and metrics of :func:`flexjoint.fused._record`, the same stop on a non-finite
+or too large state, lane by lane), and a batch driver that runs groups of LANES in threads.
+"""
+
+from __future__ import annotations
+
+import re
+
+LANES = 8
+_CALL = re.compile(r"^(\w+) = math\.(cos|sin|exp)\((\w+)\)$")
+_NAME = re.compile(r"\b([A-Za-z_]\w*)\b")
+_KEYWORDS = {"if", "else", "and", "or", "not", "math", "min", "max", "abs", "inf", "pi", "sqrt", "cos", "sin", "exp",
+             "t", "pf", "s", "ds", "u_given", "u_out", "noise", "row", "G", "l", "True", "False"}
+
+
+def _segments(lines: list[str]) -> list[tuple[bool, list[str]]]:
+    out: list[tuple[bool, list[str]]] = []
+    for line in lines:
+        call = bool(_CALL.match(line))
+        if out and out[-1][0] == call:
+            out[-1][1].append(line)
+        else:
+            out.append((call, [line]))
+    return out
+
+
+def _split(line: str) -> tuple[str | None, str]:
+    """(assigned name or None for a store, right-hand side)."""
+    m = re.match(r"^(\w+) \+?= (.*)$", line)
+    if m:
+        return m.group(1), (m.group(1) + " + " + m.group(2)) if " += " in line else m.group(2)
+    return None, line.split(" = ", 1)[1]
+
+
+def _reads(expr: str) -> set[str]:
+    expr = re.sub(r"\b(pf|s|u_given)\[\d+\]", "", expr)
+    expr = re.sub(r"\bnoise\[row, \d+\]", "", expr)
+    expr = re.sub(r"\d+\.\d*(e[-+]?\d+)?|\d+e[-+]?\d+", "", expr)
+    return {name for name in _NAME.findall(expr) if name not in _KEYWORDS and not name[0].isdigit()}
+
+
+class Layout:
+    """Offsets of the regions of the lane workspace ``G`` (each entry is LANES wide)."""
+
+    def __init__(self, extended: int, m: int, n: int):
+        self.extended, self.m, self.n = extended, m, n
+        self.pf = 0
+        self.s = extended * LANES
+        self.ds = self.s + m * LANES
+        self.u_given = self.ds + m * LANES
+        self.u_out = self.u_given + n * LANES
+        self.slots: dict[str, int] = {}
+        self.scratch = self.u_out + n * LANES
+
+    def slot(self, name: str) -> int:
+        if name not in self.slots:
+            self.slots[name] = len(self.slots)
+        return self.scratch + self.slots[name] * LANES
+
+    @property
+    def size(self) -> int:
+        return self.scratch + len(self.slots) * LANES
+
+
+def _lane(expr: str, lay: Layout) -> str:
+    expr = re.sub(r"\bpf\[(\d+)\]", lambda m: f"G[{lay.pf + int(m.group(1)) * LANES} + l]", expr)
+    expr = re.sub(r"\bs\[(\d+)\]", lambda m: f"G[{lay.s + int(m.group(1)) * LANES} + l]", expr)
+    expr = re.sub(r"\bu_given\[(\d+)\]", lambda m: f"G[{lay.u_given + int(m.group(1)) * LANES} + l]", expr)
+    return re.sub(r"\bnoise\[row, \d+\]", "0.0", expr)  # a batch has no measurement noise
+
+
+def _store(line: str, lay: Layout) -> str:
+    m = re.match(r"^(ds|u_out)\[(\d+)\] = (.*)$", line)
+    base = lay.ds if m.group(1) == "ds" else lay.u_out
+    return f"G[{base + int(m.group(2)) * LANES} + l] = {_lane(m.group(3), lay)}"
+
+
+def function(name: str, lines: list[str], lay: Layout) -> list[str]:
+    """``def name(t, G)``: ``lines`` (statements of :mod:`.rhs`) for every lane, segment by segment."""
+    segs = _segments(lines)
+    defined_in: list[set[str]] = []
+    read_in: list[set[str]] = []
+    for _, seg in segs:
+        defs, reads = set(), set()
+        for line in seg:
+            target, expr = _split(line)
+            reads |= _reads(expr) - defs
+            if target is not None:
+                defs.add(target)
+        defined_in.append(defs)
+        read_in.append(reads)
+    out = ['@njit(cache=True, error_model="numpy")', f"def {name}(t, G):"]
+    for k, (_, seg) in enumerate(segs):
+        live_in = sorted(v for v in read_in[k] if any(v in d for d in defined_in[:k]))
+        later = set().union(*read_in[k + 1:]) if k + 1 < len(segs) else set()
+        live_out = sorted(v for v in defined_in[k] if v in later)
+        out.append(f"    for l in range({LANES}):")
+        out += [f"        {v} = G[{lay.slot(v)} + l]" for v in live_in]
+        for line in seg:
+            if line.startswith(("ds[", "u_out[")):
+                out.append("        " + _store(line, lay))
+            else:
+                target, _ = _split(line)
+                op = " += " if " += " in line else " = "
+                out.append(f"        {target}{op}{_lane(line.split(op, 1)[1], lay)}")
+        out += [f"        G[{lay.slot(v)} + l] = {v}" for v in live_out]
+    return out + ["    return 0", "", ""]
+
+
+def record(reference_lines: list[str], lay: Layout, acc_head: int) -> list[str]:
+    """``_record_lanes(k_out, t, S, U, G, ACC, lane)``: :func:`flexjoint.fused._record` (metrics
+    only) for one lane."""
+    n = lay.n
+    out = ['@njit(cache=True, error_model="numpy")', "def _record_lanes(k, t, S, U, G, acc, l):"]
+    out += ["    " + (f"{ln.split(' = ', 1)[0]} = {_lane(ln.split(' = ', 1)[1], lay)}") for ln in reference_lines]
+    out += ["    h = %d" % acc_head, "    e2 = 0.0", "    dt = t - acc[2]"]
+    for j in range(n):
+        out += [f"    e = r0_{j} - S[{j * LANES} + l]", "    e2 += e * e",
+                "    if k > 0:", f"        acc[h + {j}] += 0.5 * (acc[h + {3 * n + j}] + e * e) * dt",
+                f"    acc[h + {3 * n + j}] = e * e", f"    acc[h + {n + j}] = max(acc[h + {n + j}], abs(e))",
+                f"    acc[h + {2 * n + j}] = max(acc[h + {2 * n + j}], abs(U[{j * LANES} + l]))"]
+    out += ["    if k == 0:", "        acc[1] = t", "    else:", "        acc[0] += 0.5 * (acc[3] + e2) * dt",
+            "    acc[3] = e2", "    acc[2] = t", "    return 0", "", ""]
+    return out
+
+
+_DRIVER = '''
+@njit(cache=True, error_model="numpy")
+def _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS):
+    """flexjoint.fused._loop (metrics only) for LANES runs at once; S0 (LANES, M), G holds their
+    parameters, ACC (LANES, A) and ENDS (LANES, 4) get their metrics and ends."""
+    S = np.empty(M * LANES)
+    K = np.empty((4, M * LANES))
+    TMP = np.empty(M * LANES)
+    U = np.zeros(N * LANES)
+    UH = np.zeros(N * LANES)
+    DZH = np.zeros((M - NX) * LANES + 1)
+    alive = np.ones(LANES, dtype=np.bool_)
+    k_out = np.zeros(LANES, dtype=np.int64)
+    for l in range(LANES):
+        for i in range(M):
+            S[i * LANES + l] = S0[l, i]
+    ACC[:] = 0.0
+    half = 0.5 * dt
+    k = 0
+    for k in range(steps + 1):
+        t = k * dt
+        if hold > 0:
+            if k % hold == 0:
+                G[SO:SO + M * LANES] = S
+                _rhs_lanes(t, G)
+                UH[:] = G[UO:UO + N * LANES]
+                DZH[:(M - NX) * LANES] = G[DO + NX * LANES:DO + M * LANES]
+            G[SO:SO + M * LANES] = S
+            G[GO:GO + N * LANES] = UH
+            _rhs_lanes_given(t, G)
+            K[0] = G[DO:DO + M * LANES]
+            K[0, NX * LANES:] = DZH[:(M - NX) * LANES]
+            U[:] = UH
+        else:
+            G[SO:SO + M * LANES] = S
+            _rhs_lanes(t, G)
+            K[0] = G[DO:DO + M * LANES]
+            U[:] = G[UO:UO + N * LANES]
+        if k % every == 0:
+            for l in range(LANES):
+                if alive[l]:
+                    _record_lanes(k_out[l], t, S, U, G, ACC[l], l)
+                    k_out[l] += 1
+        if k == steps:
+            break
+        for stage in range(3):
+            h = half if stage < 2 else dt
+            for i in range(M * LANES):
+                G[SO + i] = S[i] + h * K[stage, i]
+            if hold > 0:
+                G[GO:GO + N * LANES] = UH
+                _rhs_lanes_given(t + h, G)
+                K[stage + 1] = G[DO:DO + M * LANES]
+                K[stage + 1, NX * LANES:] = DZH[:(M - NX) * LANES]
+            else:
+                _rhs_lanes(t + h, G)
+                K[stage + 1] = G[DO:DO + M * LANES]
+        for i in range(M * LANES):
+            TMP[i] = S[i] + (dt / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+        running = False
+        for l in range(LANES):
+            if not alive[l]:
+                continue
+            bad = 0
+            top = 0.0
+            for i in range(M):
+                v = TMP[i * LANES + l]
+                if not math.isfinite(v):
+                    bad = 1
+                elif i < NX and abs(v) > top:
+                    top = abs(v)
+            if bad == 0 and top > max_state:
+                bad = 2
+            if bad:
+                if k % every != 0:
+                    _record_lanes(k_out[l], t, S, U, G, ACC[l], l)
+                    k_out[l] += 1
+                ENDS[l, 0], ENDS[l, 1], ENDS[l, 2], ENDS[l, 3] = k_out[l], k, bad, top
+                alive[l] = False
+            else:
+                for i in range(M):
+                    S[i * LANES + l] = TMP[i * LANES + l]
+                running = True
+        if not running:
+            break
+    for l in range(LANES):
+        if alive[l]:
+            ENDS[l, 0], ENDS[l, 1], ENDS[l, 2], ENDS[l, 3] = k_out[l], k, 0, 0.0
+    return 0
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _batch_lanes(s0s, dt, steps, every, hold, max_state, pfs, accs, ends):
+    """Runs b = 0 .. B-1 (parameters pfs[b] with their coefficients, see ``extend``), LANES at a
+    time in SIMD and the groups in parallel threads; as flexjoint.fused._batch."""
+    count = s0s.shape[0]
+    groups = (count + LANES - 1) // LANES
+    for g in prange(groups):
+        G = np.zeros(GSIZE)
+        S0 = np.empty((LANES, M))
+        ACC = np.zeros((LANES, accs.shape[1]))
+        ENDS = np.zeros((LANES, 4))
+        for l in range(LANES):
+            b = min(g * LANES + l, count - 1)  # a short last group repeats its last run
+            S0[l] = s0s[b]
+            for j in range(EXTENDED):
+                G[j * LANES + l] = pfs[b, j]
+        _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS)
+        for l in range(LANES):
+            b = g * LANES + l
+            if b < count:
+                accs[b] = ACC[l]
+                ends[b] = ENDS[l]
+'''
+
+
+def driver(lay: Layout) -> list[str]:
+    """The lane RK4 loop and the batch driver, with this structure's sizes as constants."""
+    consts = [f"LANES = {LANES}", f"M = {lay.m}", f"N = {lay.n}", f"NX = {4 * lay.n}", f"SO = {lay.s}",
+              f"DO = {lay.ds}", f"GO = {lay.u_given}", f"UO = {lay.u_out}", f"GSIZE = {lay.size}"]
+    return consts + _DRIVER.splitlines()
