@@ -18,7 +18,8 @@ dt = 2.5e-4 s), after a warm-up:
 flexjoint: :func:`flexjoint.api.simulate` on ``paper-sim1`` (engine ``fast``: RK4 loop, plant,
 controller (17) + compensator (18), adaptive law (35), reference and recording compiled together
 in :mod:`flexjoint.fused`), after a warm-up call that compiles; the api call's wall time (and the
-loop's own, ``meta["wall_time"]``) over the number of RK4 steps. ``paper-sim1-nocomp`` (eq. (17)
+loop's own, ``meta["wall_time"]``) over the number of RK4 steps, once with the specialised loop
+(:mod:`flexjoint.specialised`) and once with the general one. ``paper-sim1-nocomp`` (eq. (17)
 alone, the user loops' law) is timed too.
 
 Run: ``python benchmarks/bench_mujoco_step.py [--steps 100000] [--horizon 2] [--repeat 3]``.
@@ -28,6 +29,7 @@ Needs MuJoCo (``pip install mujoco``, in the test extra).
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -166,7 +168,16 @@ def time_mujoco(scenario, steps: int, horizon: float, repeat: int) -> dict:
     return out
 
 
-def time_flexjoint(name: str, horizon: float, repeat: int) -> dict:
+def time_flexjoint(name: str, horizon: float, repeat: int, code: str) -> dict:
+    # the horizon is shorter than flexjoint.specialised.MIN_STEPS steps, so the code is chosen here
+    os.environ["FLEXJOINT_SPECIALISE"] = "always" if code == "specialised" else "never"
+    try:
+        return _time_flexjoint(name, horizon, repeat)
+    finally:
+        del os.environ["FLEXJOINT_SPECIALISE"]
+
+
+def _time_flexjoint(name: str, horizon: float, repeat: int) -> dict:
     start = time.perf_counter()
     simulate(load_scenario(name, {"simulation.t_final": 0.01}))
     compile_wall = time.perf_counter() - start
@@ -180,7 +191,7 @@ def time_flexjoint(name: str, horizon: float, repeat: int) -> dict:
     wall, result = best
     steps = result.meta["steps"]
     return {"compile": compile_wall, "step": wall / steps, "loop_step": result.meta["wall_time"] / steps,
-            "steps": steps, "loop": result.meta["loop"], "max_err": float(np.abs(result.q_ref - result.q).max()),
+            "steps": steps, "loop": result.meta["code"], "max_err": float(np.abs(result.q_ref - result.q).max()),
             "status": result.status}
 
 
@@ -197,8 +208,10 @@ def main() -> None:
     dt = scenario.simulation.dt
     us = 1e6
     m = time_mujoco(scenario, args.steps, args.horizon, args.repeat)
-    fj = time_flexjoint("paper-sim1", args.horizon, args.repeat)
-    fl = time_flexjoint("paper-sim1-nocomp", args.horizon, args.repeat)
+    runs = [(f"{name} ({label})", time_flexjoint(name, args.horizon, args.repeat, code))
+            for name, label in (("paper-sim1", "eq. 17 + compensator 18 + adaptive law 35"),
+                                ("paper-sim1-nocomp", "eq. 17 alone"))
+            for code in ("specialised", "general")]
 
     print(f"paper arm, dt = {dt:g} s, MuJoCo {mujoco.__version__}, best of {args.repeat}")
     print(f"MuJoCo mj_step (RK4), {args.steps} steps after warm-up, constant ctrl:")
@@ -214,8 +227,7 @@ def main() -> None:
           f"per step  (|e(T)| {m['zoh_err']:.3e} rad)")
     print(f"  control per RK4 stage (mjcb_control):                                  {m['user_stage'] * us:7.2f} us "
           f"per step  (|e(T)| {m['stage_err']:.3e} rad)")
-    for label, r in (("paper-sim1 (eq. 17 + compensator 18 + adaptive law 35)", fj),
-                     ("paper-sim1-nocomp (eq. 17 alone)", fl)):
+    for label, r in runs:
         print(f"flexjoint api.simulate {label}, engine fast ({r['loop']} loop), {r['steps']} RK4 steps "
               f"({args.horizon:g} s), first call (compile + 0.01 s) {r['compile']:.2f} s:")
         print(f"  api call:  {r['step'] * us:7.2f} us per step ({r['step'] / 4 * us:.2f} us per RHS evaluation); "

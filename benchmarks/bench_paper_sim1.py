@@ -15,6 +15,7 @@ Run: ``python benchmarks/bench_paper_sim1.py [--reference-horizon 2]``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ import numpy as np
 from flexjoint import load_scenario, simulate
 from flexjoint.fuzzy import basis
 from flexjoint.presets import paper_arm
+from flexjoint.specialised import MIN_STEPS
 
 TARGET_WALL = 0.1  # s for the 20 s of paper-sim1 (issue 4)
 
@@ -95,19 +97,30 @@ def main() -> None:
     sc = load_scenario("paper-sim1")
     t_final, dt = sc.simulation.t_final, sc.simulation.dt
 
-    compile_wall, _ = _timed({"simulation.t_final": 0.01})
+    # the 20 s run takes the specialised code (flexjoint.specialised, auto mode: >= MIN_STEPS
+    # steps); the warm-up is as long, so it compiles (or loads) that code
+    compile_wall, _ = _timed({"simulation.t_final": MIN_STEPS * dt})
     runs = [_timed({}) for _ in range(3)]
     fast_wall, fast = min(runs, key=lambda r: r[0])
     per_step = fast.meta["wall_time"] / fast.meta["steps"] * 1e6
+    os.environ["FLEXJOINT_SPECIALISE"] = "never"
+    try:
+        _timed({"simulation.t_final": 0.01})
+        general_wall, general = min((_timed({}) for _ in range(3)), key=lambda r: r[0])
+    finally:
+        del os.environ["FLEXJOINT_SPECIALISE"]
     ref_wall, ref = _timed({"simulation.engine": "reference", "simulation.t_final": horizon})
     ref_per_s = ref_wall / horizon
     fast_per_s = fast_wall / t_final
     print(f"paper-sim1: {t_final:g} s simulated, dt = {dt:g} s, {fast.meta['steps']} RK4 steps")
-    print(f"  compile + warm-up (first call, 0.01 s simulated): {compile_wall:.2f} s")
-    print(f"  fast (compiled loop):   {fast_wall:8.3f} s wall  ({t_final / fast_wall:7.1f}x real time, "
+    print(f"  compile + warm-up (first call, {MIN_STEPS * dt:g} s simulated): {compile_wall:.2f} s")
+    print(f"  fast ({fast.meta['code']} loop): {fast_wall:8.3f} s wall  ({t_final / fast_wall:7.1f}x real time, "
           f"{per_step:.2f} us per step, MISE {fast.metrics['mise']:.4e}; best of 3: "
           f"{', '.join(f'{w:.3f}' for w, _ in runs)} s)  target {TARGET_WALL} s: "
           f"{'met' if fast_wall <= TARGET_WALL else f'missed by {fast_wall / TARGET_WALL:.1f}x'}")
+    print(f"  fast, general loop (FLEXJOINT_SPECIALISE=never): {general_wall:.3f} s wall, MISE "
+          f"{general.metrics['mise']:.4e} (relative difference {abs(general.metrics['mise'] / fast.metrics['mise'] - 1):.1e}); "
+          f"the specialised loop is {general_wall / fast_wall:.2f}x faster")
     print(f"  reference (NumPy):      {ref_per_s * t_final:8.3f} s wall for 20 s (measured over {horizon:g} s)  "
           f"fast is {ref_per_s / fast_per_s:.1f}x faster (target >= 50x)")
     try:

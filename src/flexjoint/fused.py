@@ -192,13 +192,13 @@ def _fuzzy_joint(z, zo, x1, x2, scale1, scale2, two_s2, xp2, sign, leakage, boun
     b = x2 / scale2
     ma0, ma1, ma2 = _mu_p(a), math.exp(-a * a / two_s2), _mu_p(-a)
     mb0, mb1, mb2 = _mu_p(b), math.exp(-b * b / two_s2), _mu_p(-b)
-    inv = 1.0 / ((ma0 + ma1 + ma2) * (mb0 + mb1 + mb2))
+    total = (ma0 + ma1 + ma2) * (mb0 + mb1 + mb2)
     out = 0.0
     for i in range(3):
-        mi = (ma0 if i == 0 else (ma1 if i == 1 else ma2)) * inv
+        mi = ma0 if i == 0 else (ma1 if i == 1 else ma2)
         for k in range(3):
             mk = mb0 if k == 0 else (mb1 if k == 1 else mb2)
-            psi = mi * mk
+            psi = mi * mk / total
             out += z[zo + 3 * i + k] * psi
             dz[zo + 3 * i + k] = sign * (xp2 * psi) - leakage * z[zo + 3 * i + k]
     if bound < math.inf:
