@@ -222,3 +222,28 @@ def test_simd_lanes_are_used_for_groups_of_lanes(monkeypatch):
     _, _, codes = fused.run_batch(s0s[:3], 2.5e-4, 40, 4, 0, 1e6, pfs[:3], plans[0][1])
     assert codes == ["specialised"] * 3
     assert (ends[:, 1] == 40).all() and (ends[:, 2] == 0).all()
+
+
+def test_lane_exp_is_within_two_ulp_of_libm():
+    """The vectorisable exp of the SIMD lanes (specialised.lanes._exp_lines), compiled by numba
+    as in the lanes, against math.exp on the fuzzy memberships' range (x <= 0) and beyond; NaN
+    stays NaN."""
+    from numba import njit
+
+    from flexjoint.specialised.lanes import _exp_lines
+
+    namespace = {"math": math, "np": np, "POW2": np.ldexp(1.0, np.arange(-1074, 1024))}
+    body = "\n".join("        " + line for line in _exp_lines("y", "xs[i]"))
+    exec(f"def lane_exp(xs, out):\n    for i in range(xs.size):\n{body}\n        out[i] = y\n", namespace)
+    lane_exp = njit(namespace["lane_exp"])
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([-rng.exponential(2.0, 4000), rng.uniform(-700, 700, 2000), -rng.uniform(0, 1e-6, 500),
+                         [0.0, -0.0, -1e-300, 0.5 * math.log(2), -0.5 * math.log(2), 700.0, -700.0, -708.3]])
+    out = np.empty_like(xs)
+    lane_exp(xs, out)
+    exact = np.array([math.exp(x) for x in xs])
+    ulps = np.abs(out - exact) / np.array([math.ulp(v) for v in exact])
+    assert ulps.max() <= 2.0, (ulps.max(), xs[ulps.argmax()])
+    special = np.array([math.nan, -math.inf, -800.0])
+    lane_exp(special, out[:3])
+    assert math.isnan(out[0]) and 0.0 <= out[1] < 1e-323 and 0.0 <= out[2] < 1e-323

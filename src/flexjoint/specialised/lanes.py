@@ -4,10 +4,12 @@ A batch of parameter variants is the same arithmetic on different numbers, which
 units do. The statements of :mod:`.rhs` are printed as loops over ``l in range(LANES)``, each
 value of run ``l`` at ``G[offset + l]`` of one flat workspace ``G`` (parameters, state in,
 derivative out, torques, and a slot for every value that crosses from one loop to the next),
-every offset a literal. LLVM vectorises such loops, but not the calls of ``math.cos``,
-``math.sin`` and ``math.exp`` (numba has no vector math library here), so the statements are
+every offset a literal. LLVM vectorises such loops, but not the calls of ``math.cos`` and
+``math.sin`` (numba has no vector math library here: SVML is absent), so the statements are
 cut into segments: arithmetic loops, which vectorise, and loops of calls, which stay scalar.
-No fast-math: every lane computes exactly what the scalar code computes.
+``math.exp`` (the fuzzy memberships, six per right-hand side) is replaced by a polynomial that
+vectorises (:func:`_exp_lines`), within 2 ulp of libm's; everything else is the scalar code's
+arithmetic, without fast-math.
 
 :func:`driver` is the RK4 loop of :func:`flexjoint.fused._loop` per lane (same stages, same
 output samples and metrics of :func:`flexjoint.fused._record`, the same stop on a non-finite
@@ -16,13 +18,44 @@ or too large state, lane by lane), and a batch driver that runs groups of LANES 
 
 from __future__ import annotations
 
+import math
 import re
 
 LANES = 8
-_CALL = re.compile(r"^(\w+) = math\.(cos|sin|exp)\((\w+)\)$")
+_CALL = re.compile(r"^(\w+) = math\.(cos|sin)\((\w+)\)$")
+_EXP = re.compile(r"^(\w+) = math\.exp\((\w+)\)$")
 _NAME = re.compile(r"\b([A-Za-z_]\w*)\b")
 _KEYWORDS = {"if", "else", "and", "or", "not", "math", "min", "max", "abs", "inf", "pi", "sqrt", "cos", "sin", "exp",
-             "t", "pf", "s", "ds", "u_given", "u_out", "noise", "row", "G", "l", "True", "False"}
+             "t", "pf", "s", "ds", "u_given", "u_out", "noise", "row", "G", "l", "True", "False", "floor", "int",
+             "POW2"}
+
+
+_TAYLOR = [1.0 / math.factorial(j) for j in range(14)]
+
+
+def _exp_lines(out: str, x: str) -> list[str]:
+    """``out = exp(x)`` for x <= 709 as arithmetic that vectorises: x = k ln2 + r (Cody-Waite,
+    |r| <= ln2 / 2), exp(r) by its Taylor polynomial of degree 13 (truncation below 1e-17),
+    times 2^k from the table POW2. Within 2 ulp of libm (tests/test_specialised.py); below -745
+    it gives 2^-1074 instead of 0, and NaN stays NaN."""
+    horner = repr(_TAYLOR[13])
+    for c in reversed(_TAYLOR[:13]):
+        horner = f"({horner}) * {out}_r + {c!r}"
+    return [f"{out}_x = max({x}, -745.0)",
+            f"{out}_k = math.floor({out}_x * 1.4426950408889634 + 0.5)",
+            f"{out}_k = {out}_k if {out}_k >= -1074.0 else -1074.0",  # NaN too: the index stays in the table
+            f"{out}_k = {out}_k if {out}_k <= 1023.0 else 1023.0",
+            f"{out}_r = ({out}_x - {out}_k * 0.6931471803691238) - {out}_k * 1.9082149292705877e-10",
+            f"{out} = ({horner}) * POW2[int({out}_k) + 1074]"]
+
+
+def vector_exp(lines: list[str]) -> list[str]:
+    """``lines`` with every ``name = math.exp(arg)`` replaced by :func:`_exp_lines`."""
+    out = []
+    for line in lines:
+        m = _EXP.match(line)
+        out += _exp_lines(m.group(1), m.group(2)) if m else [line]
+    return out
 
 
 def _segments(lines: list[str]) -> list[tuple[bool, list[str]]]:
@@ -89,7 +122,7 @@ def _store(line: str, lay: Layout) -> str:
 
 def function(name: str, lines: list[str], lay: Layout) -> list[str]:
     """``def name(t, G)``: ``lines`` (statements of :mod:`.rhs`) for every lane, segment by segment."""
-    segs = _segments(lines)
+    segs = _segments(vector_exp(lines))
     defined_in: list[set[str]] = []
     read_in: list[set[str]] = []
     for _, seg in segs:

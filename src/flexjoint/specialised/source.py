@@ -108,6 +108,7 @@ def source(key: tuple, stamp: str) -> str:
         "",
         "from flexjoint.fused import I_N, _keep_alive, _record, _unmanaged, _wlayout",
         "",
+        "POW2 = np.ldexp(1.0, np.arange(-1074, 1024))  # 2^k for the lanes' exp",
         f"SIZE = {st['size']}",
         f"EXTENDED = {st['extended']}",
         "",
