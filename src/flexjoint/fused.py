@@ -16,8 +16,13 @@ A run is data: :func:`plan` packs every parameter into one float array ``pf`` an
 (sizes, part codes, offsets into ``pf``) into one integer array ``pi``; the loop works in one
 float workspace ``w`` (:func:`_wlayout`). Few array arguments keep each call cheap (every array
 passed costs reference counting), and nothing is allocated per step except by the two baselines
-that use Taylor-mode dynamics (exact linearisation, PD with exact feedforward). About 5 us per
+that use Taylor-mode dynamics (exact linearisation, PD with exact feedforward). About 4 us per
 RK4 step on paper-sim1 (benchmarks/RESULTS.md).
+
+:func:`run_fused` and :func:`run_batch` hand a long enough run whose structure has specialised
+code (:mod:`flexjoint.specialised`: closed-form dynamics, unrolled, SIMD over a batch's runs) to
+that code instead; it reuses :func:`_loop` and :func:`_batch` verbatim around its own
+right-hand side.
 """
 
 from __future__ import annotations

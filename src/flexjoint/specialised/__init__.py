@@ -5,9 +5,11 @@ offsets from ``pi`` at run time and computes D(q), h with a general Newton-Euler
 plan whose pieces it knows, this module writes a Python module specialised to that plan's
 *structure* (``pi`` and the zero patterns of the packed arms, :func:`flexjoint.closed_form.pattern`):
 the right-hand side unrolled over the joints, with local variables instead of a workspace,
-D and h in closed form (:mod:`flexjoint.closed_form`) and the parameter-only coefficients of the
-closed form computed once per run. The RK4 loop and the batch driver are those of
-:mod:`flexjoint.fused`, copied in unchanged, so both paths step, record and stop alike.
+D and h in closed form (:mod:`flexjoint.closed_form`), and the parameter-only values (the closed
+form's coefficients, reciprocals of parameters) computed once per run (:mod:`.rhs`). For a single
+run, the RK4 loop and the batch driver are those of :mod:`flexjoint.fused`, copied in unchanged,
+so both paths step, record and stop alike. A batch of at least :data:`.lanes.LANES` runs goes
+through the same statements over a lane axis, 8 runs per SIMD group (:mod:`.lanes`).
 
 Parameters stay data: a module serves every parameter set of its structure (masses, inertias,
 lengths, stiffnesses, gains), so a batch of perturbed variants compiles once.

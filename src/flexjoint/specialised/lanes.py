@@ -175,12 +175,15 @@ def _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS):
     """flexjoint.fused._loop (metrics only) for LANES runs at once; S0 (LANES, M), G holds their
     parameters, ACC (LANES, A) and ENDS (LANES, 4) get their metrics and ends."""
     S = np.empty(M * LANES)
-    K = np.empty((4, M * LANES))
+    K = np.empty(4 * M * LANES)  # the four stages' derivatives, one after the other
     TMP = np.empty(M * LANES)
     U = np.zeros(N * LANES)
     UH = np.zeros(N * LANES)
     DZH = np.zeros((M - NX) * LANES + 1)
     alive = np.ones(LANES, dtype=np.bool_)
+    KEEP = np.ones(LANES, dtype=np.bool_)
+    NAN = np.zeros(LANES)
+    TOP = np.zeros(LANES)
     k_out = np.zeros(LANES, dtype=np.int64)
     for l in range(LANES):
         for i in range(M):
@@ -192,21 +195,32 @@ def _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS):
         t = k * dt
         if hold > 0:
             if k % hold == 0:
-                G[SO:SO + M * LANES] = S
+                for i in range(M * LANES):
+                    G[SO + i] = S[i]
                 _rhs_lanes(t, G)
-                UH[:] = G[UO:UO + N * LANES]
-                DZH[:(M - NX) * LANES] = G[DO + NX * LANES:DO + M * LANES]
-            G[SO:SO + M * LANES] = S
-            G[GO:GO + N * LANES] = UH
+                for i in range(N * LANES):
+                    UH[i] = G[UO + i]
+                for i in range((M - NX) * LANES):
+                    DZH[i] = G[DO + NX * LANES + i]
+            for i in range(M * LANES):
+                G[SO + i] = S[i]
+            for i in range(N * LANES):
+                G[GO + i] = UH[i]
             _rhs_lanes_given(t, G)
-            K[0] = G[DO:DO + M * LANES]
-            K[0, NX * LANES:] = DZH[:(M - NX) * LANES]
-            U[:] = UH
+            for i in range(NX * LANES):
+                K[i] = G[DO + i]
+            for i in range((M - NX) * LANES):
+                K[NX * LANES + i] = DZH[i]
+            for i in range(N * LANES):
+                U[i] = UH[i]
         else:
-            G[SO:SO + M * LANES] = S
+            for i in range(M * LANES):
+                G[SO + i] = S[i]
             _rhs_lanes(t, G)
-            K[0] = G[DO:DO + M * LANES]
-            U[:] = G[UO:UO + N * LANES]
+            for i in range(M * LANES):
+                K[i] = G[DO + i]
+            for i in range(N * LANES):
+                U[i] = G[UO + i]
         if k % every == 0:
             for l in range(LANES):
                 if alive[l]:
@@ -216,32 +230,48 @@ def _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS):
             break
         for stage in range(3):
             h = half if stage < 2 else dt
+            kin = stage * M * LANES
+            kout = kin + M * LANES
             for i in range(M * LANES):
-                G[SO + i] = S[i] + h * K[stage, i]
+                G[SO + i] = S[i] + h * K[kin + i]
             if hold > 0:
-                G[GO:GO + N * LANES] = UH
+                for i in range(N * LANES):
+                    G[GO + i] = UH[i]
                 _rhs_lanes_given(t + h, G)
-                K[stage + 1] = G[DO:DO + M * LANES]
-                K[stage + 1, NX * LANES:] = DZH[:(M - NX) * LANES]
+                for i in range(NX * LANES):
+                    K[kout + i] = G[DO + i]
+                for i in range((M - NX) * LANES):
+                    K[kout + NX * LANES + i] = DZH[i]
             else:
                 _rhs_lanes(t + h, G)
-                K[stage + 1] = G[DO:DO + M * LANES]
+                for i in range(M * LANES):
+                    K[kout + i] = G[DO + i]
         for i in range(M * LANES):
-            TMP[i] = S[i] + (dt / 6.0) * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+            TMP[i] = S[i] + (dt / 6.0) * (K[i] + 2.0 * K[M * LANES + i] + 2.0 * K[2 * M * LANES + i]
+                                           + K[3 * M * LANES + i])
+        # per lane, as fused._loop: any non-finite entry (v - v is NaN), and the largest finite
+        # |entry| of the plant state; in loops over lanes, which vectorise
+        for l in range(LANES):
+            NAN[l] = 0.0
+            TOP[l] = 0.0
+        for i in range(M):
+            for l in range(LANES):
+                v = TMP[i * LANES + l]
+                NAN[l] += v - v
+                a = abs(v)
+                a = a if a < math.inf else 0.0
+                if i < NX:
+                    TOP[l] = a if a > TOP[l] else TOP[l]
         running = False
         for l in range(LANES):
             if not alive[l]:
+                KEEP[l] = False
                 continue
-            bad = 0
-            top = 0.0
-            for i in range(M):
-                v = TMP[i * LANES + l]
-                if not math.isfinite(v):
-                    bad = 1
-                elif i < NX and abs(v) > top:
-                    top = abs(v)
+            bad = 0 if NAN[l] == 0.0 else 1
+            top = TOP[l]
             if bad == 0 and top > max_state:
                 bad = 2
+            KEEP[l] = bad == 0
             if bad:
                 if k % every != 0:
                     _record_lanes(k_out[l], t, S, U, G, ACC[l], l)
@@ -249,9 +279,10 @@ def _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS):
                 ENDS[l, 0], ENDS[l, 1], ENDS[l, 2], ENDS[l, 3] = k_out[l], k, bad, top
                 alive[l] = False
             else:
-                for i in range(M):
-                    S[i * LANES + l] = TMP[i * LANES + l]
                 running = True
+        for i in range(M):
+            for l in range(LANES):
+                S[i * LANES + l] = TMP[i * LANES + l] if KEEP[l] else S[i * LANES + l]
         if not running:
             break
     for l in range(LANES):

@@ -140,7 +140,8 @@ def reference(pi, orders: int, der: Derived | None = None, prefix: str = "r") ->
             else:
                 tk = " * ".join([big_t] * k)
                 scale = f"/ ({tk})" if der is None else f"* {der(f'1.0 / ({tk})')}"
-                lines.append(f"cr{k} = ({horner}) {scale} if 0.0 <= t <= big_t else 0.0")
+                # computed, then selected: a load inside a conditional keeps LLVM from vectorising
+                lines += [f"cv{k} = ({horner}) {scale}", f"cr{k} = cv{k} if 0.0 <= t <= big_t else 0.0"]
             for i in range(n):
                 base = f"pf[{rp + i}] + " if k == 0 else ""
                 lines.append(f"{prefix}{k}_{i} = {base}pf[{rp + n + i}] * cr{k}")
@@ -262,7 +263,8 @@ def plant(pi, hname, der: Derived) -> list[str]:
         if dk == CONST_DIST:
             phi = f"pf[{dp + i}]"
         elif dk == STEP_DIST:
-            phi = f"(pf[{dp + i}] if t >= pf[{dp + n}] else 0.0)"
+            lines += [f"dampl{i} = pf[{dp + i}]", f"dstart{i} = pf[{dp + n}]"]
+            phi = f"(dampl{i} if t >= dstart{i} else 0.0)"
         elif dk == SINE_DIST:
             phi = f"pf[{dp + i}] * dsn{i}"
         lines += [f"rd{i} = pf[{dr + i}]", f"spring{i} = pf[{dr + 3 * n + i}] * (rd{i} * th{i} - q{i})",
