@@ -191,6 +191,8 @@ def _group(S0, dt, steps, every, hold, max_state, G, ACC, ENDS):
     ACC[:] = 0.0
     half = 0.5 * dt
     k = 0
+    # copies are written out as loops: numba's slice assignment goes through a temporary array,
+    # and a copy helper measured 20 % slower than the loops inline
     for k in range(steps + 1):
         t = k * dt
         if hold > 0:
