@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 import re
 
+from ..fused import ACC_E2PREV, ACC_HEAD, ACC_T0, ACC_TPREV, ACC_TRAP
+
 LANES = 8
 _CALL = re.compile(r"^(\w+) = math\.(cos|sin)\((\w+)\)$")
 _EXP = re.compile(r"^(\w+) = math\.exp\((\w+)\)$")
@@ -152,20 +154,21 @@ def function(name: str, lines: list[str], lay: Layout) -> list[str]:
     return out + ["    return 0", "", ""]
 
 
-def record(reference_lines: list[str], lay: Layout, acc_head: int) -> list[str]:
+def record(reference_lines: list[str], lay: Layout) -> list[str]:
     """``_record_lanes(k_out, t, S, U, G, ACC, lane)``: :func:`flexjoint.fused._record` (metrics
     only) for one lane."""
     n = lay.n
     out = ['@njit(cache=True, error_model="numpy")', "def _record_lanes(k, t, S, U, G, acc, l):"]
     out += ["    " + (f"{ln.split(' = ', 1)[0]} = {_lane(ln.split(' = ', 1)[1], lay)}") for ln in reference_lines]
-    out += ["    h = %d" % acc_head, "    e2 = 0.0", "    dt = t - acc[2]"]
+    out += [f"    h = {ACC_HEAD}", "    e2 = 0.0", f"    dt = t - acc[{ACC_TPREV}]"]
     for j in range(n):
         out += [f"    e = r0_{j} - S[{j * LANES} + l]", "    e2 += e * e",
                 "    if k > 0:", f"        acc[h + {j}] += 0.5 * (acc[h + {3 * n + j}] + e * e) * dt",
                 f"    acc[h + {3 * n + j}] = e * e", f"    acc[h + {n + j}] = max(acc[h + {n + j}], abs(e))",
                 f"    acc[h + {2 * n + j}] = max(acc[h + {2 * n + j}], abs(U[{j * LANES} + l]))"]
-    out += ["    if k == 0:", "        acc[1] = t", "    else:", "        acc[0] += 0.5 * (acc[3] + e2) * dt",
-            "    acc[3] = e2", "    acc[2] = t", "    return 0", "", ""]
+    out += ["    if k == 0:", f"        acc[{ACC_T0}] = t", "    else:",
+            f"        acc[{ACC_TRAP}] += 0.5 * (acc[{ACC_E2PREV}] + e2) * dt",
+            f"    acc[{ACC_E2PREV}] = e2", f"    acc[{ACC_TPREV}] = t", "    return 0", "", ""]
     return out
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 from ..fused import (
     COMPENSATOR,
     CONST_DIST,
-    DAFC,
     FL,
     I_DIST,
     I_DISTP,
@@ -297,5 +296,4 @@ def solve(n: int, dname, zeros: set, b: str) -> list[str]:
     return lines + [f"ds[{n + i}] = zb{i}" for i in range(n)]
 
 
-__all__ = ["coefficients", "dynamics", "fuzzy", "part", "plant", "reference", "saturation", "solve",
-           "COMPENSATOR", "DAFC", "FL", "PD", "SP", "Derived"]
+__all__ = ["Derived", "coefficients", "dynamics", "fuzzy", "part", "plant", "reference", "saturation", "solve"]

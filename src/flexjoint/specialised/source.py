@@ -8,7 +8,6 @@ import numpy as np
 
 from .. import fused
 from ..fused import (
-    ACC_HEAD,
     DAFC,
     FL,
     I_MODEL,
@@ -137,7 +136,7 @@ def source(key: tuple, stamp: str) -> str:
     lay = lanes.Layout(st["extended"], m, n)
     lane = lanes.function("_rhs_lanes", st["state"] + st["ctrl"] + st["out"] + st["plant"], lay)
     lane += lanes.function("_rhs_lanes_given", st["state"] + st["given"] + st["out"] + st["plant"], lay)
-    lane += lanes.record(rhs.reference(st["pi"], 1), lay, ACC_HEAD)  # as fused._reference: no reciprocals
+    lane += lanes.record(rhs.reference(st["pi"], 1), lay)  # as fused._reference: no reciprocals
     tail = ["", "", "def extend(pfs):",
             '    """Parameter sets (..., SIZE) with their coefficients appended: (..., EXTENDED)."""',
             "    pfs = np.asarray(pfs, dtype=float)",
