@@ -149,3 +149,82 @@ def test_importable_modules_and_entry_points(monkeypatch, my_laws):
     monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: [EntryPoint()] if group else [])
     sc = load_scenario(SCENARIO, {"controller.kind": "my-pd", "simulation.t_final": 0.05})
     assert type(flexjoint.build(sc)[1]).__name__ == "MyPD"
+
+
+_NAMES = """
+import sys
+from flexjoint import load_scenario
+from flexjoint.api import prepare
+from flexjoint import specialised
+names = []
+for path, overrides in [(sys.argv[1], {}), ("paper-sim1", {}), ("paper-sim2", {}), ("paper-sim1-electric", {}),
+                        ("paper-sim1", {"disturbance.kind": "sine", "disturbance.amplitude": 1.0,
+                                        "disturbance.frequency": 1.0,
+                                        "noise.q": 1e-4, "noise.seed": 3, "model_error.mass": 1.2})]:
+    sc, arm, ctrl, ref, kw = prepare(load_scenario(path, overrides))
+    p = specialised.plan(arm, ctrl, ref, kw.get("disturbance"), kw.get("noise") is not None)
+    for variant in ("general", "specialised"):
+        key = specialised.structure(p, variant)
+        names.append(None if key is None else specialised._name(key))
+print(names)
+"""
+
+
+def test_structure_names_do_not_depend_on_the_hash_seed(tmp_path):
+    """Every input of a compiled module's name (laws, layout, conditions, patterns) is the same in
+    every process: Python salts ``hash()`` of a str per process, which once renamed a user's law."""
+    law = tmp_path / "elsewhere" / "my_laws.py"
+    law.parent.mkdir()
+    law.write_text((DOCS / "my_laws.py").read_text())
+    scenario = law.parent / "my-pd.toml"
+    scenario.write_text(SCENARIO.read_text())
+    outs = [_python(["-c", _NAMES, str(scenario)], seed).stdout.strip().splitlines()[-1] for seed in ("1", "2")]
+    assert outs[0] == outs[1] and outs[0].count("flexjoint_specialised_") == 10
+    # the same law from another folder: the same structure (the module is the law's source)
+    same = _python(["-c", _NAMES, str(SCENARIO)], "3").stdout.strip().splitlines()[-1]
+    assert same == outs[0]
+
+
+def _python(args, seed, cwd=None):
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONHASHSEED": seed}
+    res = subprocess.run([sys.executable, *args], env=env, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+def test_an_unchanged_law_compiles_once_across_processes(tmp_path):
+    """Two ``flexjoint run`` processes of one new law file, with different hash seeds: the first
+    compiles it, the second loads it from the cache with no compile notice."""
+    import secrets
+
+    law = tmp_path / "my_laws.py"
+    # a structure no other run has compiled: the same law, under a source of its own
+    law.write_text((DOCS / "my_laws.py").read_text() + f"\n# {secrets.token_hex(8)}\n")
+    (tmp_path / "my-pd.toml").write_text(SCENARIO.read_text())
+    run = ["-m", "flexjoint.cli", "run", "my-pd.toml", "--no-figures", "--set", "simulation.t_final=0.05"]
+    first = _python([*run, "--out", "a"], "11", cwd=tmp_path)
+    second = _python([*run, "--out", "b"], "12", cwd=tmp_path)
+    assert "compiling" in first.stderr
+    assert "compiling" not in second.stderr, second.stderr
+
+
+@pytest.mark.parametrize("where", ["root", "elsewhere"])
+def test_the_documented_sweep_of_a_user_law_runs_from_any_folder(tmp_path, monkeypatch, where):
+    """docs/custom-controllers.md's sweep, from the repository root and from another folder: the
+    law's file is relative to the scenario file, for --grid, --sample and the Python API."""
+    root = SCENARIO.parents[2]
+    monkeypatch.chdir(root if where == "root" else tmp_path)
+    scenario = str(SCENARIO.relative_to(root)) if where == "root" else str(SCENARIO)
+    short = ["--set", "simulation.t_final=0.05", "--quiet"]
+    for design in (["--grid", "controller.kp=1000,2000"], ["--sample", "controller.kd=uniform(0.9,1.1)*",
+                                                           "--samples", "2", "--seed", "1"]):
+        out = tmp_path / design[0].strip("-")
+        res = CliRunner().invoke(main, ["sweep", scenario, "--out", str(out), *design, *short])
+        assert res.exit_code == 0, res.output
+        assert "2 ok" in res.output
+    sc = load_scenario(scenario, {"controller.kp": 1500.0, "simulation.t_final": 0.05})
+    assert sc.controller.kind == f"{DOCS / 'my_laws.py'}:MyPD"
+    assert simulate(sc).status == "ok"

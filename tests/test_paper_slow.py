@@ -4,12 +4,13 @@ writes its report."""
 
 import json
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from flexjoint import load_scenario, simulate
 from flexjoint.cli import main
+
+from helpers import assert_same_runaway
 
 pytestmark = pytest.mark.slow
 
@@ -37,23 +38,19 @@ def test_fast_engine_gives_the_reference_mise_over_the_full_paper_sim1():
     assert fast.metrics["mise"] == pytest.approx(ref.metrics["mise"], rel=1e-3)
 
 
-def _mise_until(result, t_end: float) -> float:
-    keep = result.t <= t_end
-    e2 = ((result.q_ref[keep] - result.q[keep]) ** 2).sum(axis=1)
-    return float(np.trapezoid(e2, result.t[keep]) / (result.t[keep][-1] - result.t[keep][0]))
-
-
 def test_fast_engine_gives_the_reference_divergence_of_paper_sim2():
-    """The literal Simulation 2 runs away at t = 0.134 s in both engines (the same step). Its
-    alpha = gamma = 5000 law amplifies rounding by about e^(600 t), so over the runaway's last
-    0.03 s correct implementations part: the full-run MISE of the engines differs by about 1 %
-    (fast 2.651e-3, reference 2.623e-3). Up to t = 0.1 s it is within 0.1 % (measured 3e-5)."""
+    """The literal Simulation 2 runs away at about t = 0.134 s in both engines. Its alpha = gamma
+    = 5000 law amplifies rounding (1e-17 at t = 0.06 s, 3e-11 at 0.078 s, measured), so the
+    step at which each engine crosses max_state depends on the CPU's BLAS kernels: the window and
+    the agreement before the runaway are held, and the compiled forms to the bit."""
+    from flexjoint.batch import run_batch
+
     fast = simulate(load_scenario("paper-sim2"))
     ref = simulate(load_scenario("paper-sim2", {"simulation.engine": "reference"}))
-    assert fast.status.split(" (")[0] == ref.status.split(" (")[0]
-    assert fast.status.startswith("diverged at t=")
-    assert _mise_until(fast, 0.1) == pytest.approx(_mise_until(ref, 0.1), rel=1e-3)
-    assert fast.metrics["mise"] == pytest.approx(ref.metrics["mise"], rel=0.02)
+    assert_same_runaway(fast, ref, window=(0.125, 0.145), agree_until=0.07)
+    # the same compiled code alone and as a batch row: the same states, so the same step
+    row = run_batch([load_scenario("paper-sim2")])[0]
+    assert row["status"] == fast.status
 
 
 def test_paper_sim2_diverges_at_dt_and_half_dt():

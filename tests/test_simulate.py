@@ -16,6 +16,8 @@ from flexjoint.plant import rest_state
 from flexjoint.reference import paper_reference
 from flexjoint.simulate import RK4, Adaptive, rk4_step_bound, simulate_closed_loop
 
+from helpers import assert_same_runaway
+
 ARM = presets.paper_arm()
 REF = paper_reference()
 
@@ -189,9 +191,9 @@ def test_compiled_loop_matches_under_conditions(overrides, code):
 def test_compiled_loop_keeps_a_diverging_run(code):
     fast, ref = _engines({"simulation.t_final": 0.5, "controller": _named_controllers()["dafc-comp"]})
     assert fast.meta["code"] == code
-    # the runaway's last peak differs in its 3rd digit; the step at which it stops does not
-    assert fast.status.startswith("diverged at t=") and fast.status.split(" (")[0] == ref.status.split(" (")[0]
-    assert fast.t[-1] == ref.t[-1] and fast.t.size == ref.t.size
+    # the step at which a runaway crosses max_state is the CPU's rounding, not the code's
+    assert_same_runaway(fast, ref, window=(0.125, 0.145), agree_until=0.07)
+    assert fast.metrics["t_final"] == fast.t[-1]  # a diverged run keeps what it computed
 
 
 def _right_angled(rigid):

@@ -411,8 +411,14 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     """
     raw, origin = _read(name_or_path)
     raw.setdefault("name", Path(str(name_or_path)).stem)
-    base = Path(str(name_or_path)).resolve().parent if not origin.startswith("built-in") else None
-    return validate_raw(raw, overrides, base)
+    return validate_raw(raw, overrides, scenario_folder(name_or_path, origin))
+
+
+def scenario_folder(name_or_path: str | Path, origin: str) -> Path | None:
+    """The folder a scenario's relative files (``controller.kind = "my_laws.py:..."``,
+    ``arm.urdf``) are relative to: the scenario file's; None for a built-in scenario (the working
+    folder)."""
+    return None if origin.startswith("built-in") else Path(str(name_or_path)).resolve().parent
 
 
 def _controller_section(raw: dict, overridden: set[str], file_kind: Any, base: Path | None) -> None:

@@ -133,13 +133,25 @@ def _file_digest(path: str, mtime: int, size: int) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+#: Module names of users' law files (``control.registry``): ``<prefix><path hash>_<stem>``.
+USER_MODULE_PREFIX = "flexjoint_user_"
+
+
+def _module_identity(module: str) -> str:
+    # a user's file counts by its name and source, not by where it lies
+    if module.startswith(USER_MODULE_PREFIX):
+        return "user:" + module[len(USER_MODULE_PREFIX):].partition("_")[2]
+    return module
+
+
 def law_identity(law: Callable) -> str:
     """A law's class and name and the hash of its source file (an edit, or another class whose
-    constants the law reads, gives another compiled module)."""
+    constants the law reads, gives another compiled module). The same in every process: it names
+    the compiled module of each structure."""
     fn = getattr(law, "__func__", law)
     owner = getattr(law, "__self__", None)
-    name = f"{type(owner).__module__}.{type(owner).__qualname__}.{fn.__name__}" if owner is not None \
-        else f"{fn.__module__}.{fn.__qualname__}"
+    name = f"{_module_identity(type(owner).__module__)}.{type(owner).__qualname__}.{fn.__name__}" \
+        if owner is not None else f"{_module_identity(fn.__module__)}.{fn.__qualname__}"
     path = inspect.getsourcefile(fn) or "?"
     try:
         st = Path(path).stat()

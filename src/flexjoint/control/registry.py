@@ -9,6 +9,7 @@ folder), a module path ``"package.module:Class"``, or an entry point of the grou
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import pkgutil
@@ -20,7 +21,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, create_model
 
 from ..errors import InputError
-from .law import Law
+from .law import USER_MODULE_PREFIX, Law
 
 GROUP = "flexjoint.controllers"
 
@@ -41,7 +42,10 @@ def builtin() -> dict[str, type]:
 def _from_file(path: Path, name: str, spec_text: str) -> type:
     if not path.is_file():
         raise InputError("controller.kind", f"{spec_text!r}: file {str(path)!r} not found")
-    module_name = f"flexjoint_user_{abs(hash(str(path.resolve())))}_{path.stem}"
+    # stable across processes (``hash()`` of a str is salted per process): the compiled module
+    # of a structure is named from its laws' identities, which name this module
+    where = hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
+    module_name = f"{USER_MODULE_PREFIX}{where}_{path.stem}"
     spec = importlib.util.spec_from_file_location(module_name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[module_name] = module

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 
 from ..errors import InputError
 from .design import Run
@@ -22,8 +23,9 @@ def _invalid_row(exc: InputError) -> dict:
     return {"mise": math.nan, "status": f"invalid ({exc})", "loop": "none", "wall_time": 0.0}
 
 
-def run_chunk(base_raw: dict, runs: Sequence[Run], threads: int | None = None) -> Chunk:
-    """Metrics rows of ``runs`` (overrides on the raw scenario ``base_raw``).
+def run_chunk(base: tuple[dict, Path | None], runs: Sequence[Run], threads: int | None = None) -> Chunk:
+    """Metrics rows of ``runs``: overrides on ``base``, the raw scenario and the folder its
+    relative files (a user's law, a robot file) are relative to.
 
     A run whose values the scenario schema refuses (a sampled negative stiffness, say) is a
     row with status ``invalid (...)``; a diverging run is a row with its status.
@@ -33,10 +35,11 @@ def run_chunk(base_raw: dict, runs: Sequence[Run], threads: int | None = None) -
     from ..batch import iter_batch
     from ..scenario import validate_raw
 
+    base_raw, folder = base
     valid, rows = [], {}
     for run in runs:
         try:
-            valid.append((run, validate_raw(base_raw, run.overrides)))
+            valid.append((run, validate_raw(base_raw, run.overrides, folder)))
         except InputError as exc:
             rows[run.run_id] = _invalid_row(exc)
     before = numba.get_num_threads()
@@ -50,10 +53,11 @@ def run_chunk(base_raw: dict, runs: Sequence[Run], threads: int | None = None) -
     return [(run, rows[run.run_id]) for run in runs]
 
 
-def local(base_raw: dict, runs: Sequence[Run], chunk: int, threads: int | None = None) -> Iterator[Chunk]:
+def local(base: tuple[dict, Path | None], runs: Sequence[Run], chunk: int,
+          threads: int | None = None) -> Iterator[Chunk]:
     """Chunks of ``chunk`` runs, each on ``threads`` threads of this process (default: all cores)."""
     for i in range(0, len(runs), chunk):
-        yield run_chunk(base_raw, runs[i:i + chunk], threads)
+        yield run_chunk(base, runs[i:i + chunk], threads)
 
 
 def _client(scheduler: str | None, workers: int | None):
@@ -73,7 +77,7 @@ def _client(scheduler: str | None, workers: int | None):
     return Client(cluster)
 
 
-def dask(base_raw: dict, runs: Sequence[Run], chunk: int, scheduler: str | None = None,
+def dask(base: tuple[dict, Path | None], runs: Sequence[Run], chunk: int, scheduler: str | None = None,
          workers: int | None = None) -> Iterator[Chunk]:
     """Chunks computed as Dask tasks on an existing cluster (``scheduler``) or on a local one of
     ``workers`` processes. A task lost with a killed worker is recomputed by the scheduler on
@@ -83,8 +87,8 @@ def dask(base_raw: dict, runs: Sequence[Run], chunk: int, scheduler: str | None 
 
     futures = []
     try:
-        base = client.scatter([base_raw], broadcast=True)[0]
-        futures = [client.submit(run_chunk, base, list(runs[i:i + chunk]), 1, pure=False)
+        shared = client.scatter([base], broadcast=True)[0]
+        futures = [client.submit(run_chunk, shared, list(runs[i:i + chunk]), 1, pure=False)
                    for i in range(0, len(runs), chunk)]
         for future in as_completed(futures):
             yield future.result()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..errors import FlexjointError, InputError
 from ..io import write_text_atomic
-from ..scenario import _apply, _read, load_scenario, parse_value, validate_raw
+from ..scenario import _apply, _read, load_scenario, parse_value, scenario_folder, validate_raw
 from .backends import dask as dask_backend
 from .backends import local as local_backend
 from .design import Design, Run, make_design, parse_grid, parse_sample
@@ -91,10 +91,12 @@ def _sigint(raise_now: bool):
 
 
 def plan(scenario: str, grid: list[str], sample: list[str], samples: int, seed: int,
-         overrides: dict | None = None) -> tuple[dict, str, Design]:
-    """The raw base scenario (with ``overrides``), its name and the sweep's design."""
+         overrides: dict | None = None) -> tuple[dict, Path | None, str, Design]:
+    """The raw base scenario (with ``overrides``), the folder its relative files are relative to
+    (None for a built-in scenario), its name and the sweep's design."""
     base = load_scenario(scenario, overrides)
-    raw, _ = _read(scenario)
+    raw, origin = _read(scenario)
+    folder = scenario_folder(scenario, origin)
     raw.setdefault("name", Path(str(scenario)).stem)
     for key, value in (overrides or {}).items():
         _apply(raw, key, parse_value(value) if isinstance(value, str) else value)
@@ -102,14 +104,14 @@ def plan(scenario: str, grid: list[str], sample: list[str], samples: int, seed: 
                          samples, seed)
     for key, values in design.grid.items():  # a bad key or value fails here, before any run
         for v in values:
-            _check(raw, {key: v}, f"--grid {key}")
-    _check(raw, design.runs[0].overrides, "--sample" if sample else "--grid")
-    return raw, base.name, design
+            _check(raw, folder, {key: v}, f"--grid {key}")
+    _check(raw, folder, design.runs[0].overrides, "--sample" if sample else "--grid")
+    return raw, folder, base.name, design
 
 
-def _check(raw: dict, overrides: dict, where: str) -> None:
+def _check(raw: dict, folder: Path | None, overrides: dict, where: str) -> None:
     try:
-        validate_raw(raw, overrides)
+        validate_raw(raw, overrides, folder)
     except InputError as exc:
         problem = exc.problem if exc.field in overrides else str(exc)
         raise InputError(where, problem) from None
@@ -159,12 +161,12 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
                          "thread (set its threads when starting the worker)")
     if scheduler and workers:
         raise InputError("--workers", "starts a local cluster; it cannot be combined with --scheduler")
-    raw, name, design = plan(scenario, list(grid), list(sample), samples, seed, overrides)
+    raw, folder, name, design = plan(scenario, list(grid), list(sample), samples, seed, overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _only_sweep_in(out):
-        return _run(out, raw, name, design, fmt, backend, scheduler, workers, chunk, threads, quiet, flush_seconds,
-                    t0)
+        return _run(out, (raw, folder), name, design, fmt, backend, scheduler, workers, chunk, threads, quiet,
+                    flush_seconds, t0)
 
 
 @contextmanager
@@ -196,7 +198,7 @@ def _only_sweep_in(out: Path):
         lock.close()
 
 
-def _run(out, raw, name, design, fmt, backend, scheduler, workers, chunk, threads, quiet, flush_seconds, t0):
+def _run(out, base, name, design, fmt, backend, scheduler, workers, chunk, threads, quiet, flush_seconds, t0):
     existing = find_table(out)
     if existing is not None and existing.suffix != f".{fmt}":
         raise InputError("--format", f"{out} already holds {existing.name}; resume it with --format "
@@ -214,9 +216,9 @@ def _run(out, raw, name, design, fmt, backend, scheduler, workers, chunk, thread
     if chunk < 1:
         raise InputError("--chunk", f"must be >= 1, got {chunk}")
     if backend == "local":
-        source = local_backend(raw, todo, chunk, threads)
+        source = local_backend(base, todo, chunk, threads)
     else:
-        source = dask_backend(raw, todo, chunk, scheduler, workers)
+        source = dask_backend(base, todo, chunk, scheduler, workers)
     from tqdm import tqdm
 
     bar = tqdm(total=len(design.runs), initial=len(design.runs) - len(todo), unit="run", disable=quiet,
