@@ -120,6 +120,7 @@ def test_divergence_exits_3_and_keeps_partial_results(tmp_path):
     assert "diverged at t=" in res.output
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"].startswith("diverged at t=") and 0 < metrics["t_final"] < 1
+    assert f"MISE={metrics['mise']:.4g} rad^2 (over 0 … {metrics['t_final']:.4g} s)" in res.output
     rows = (out / "timeseries.csv").read_text().splitlines()
     assert len(rows) > 10
 
@@ -131,3 +132,33 @@ def test_console_script_reports_errors_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip() == "flexjoint: error: drive.K: Input should be greater than 0 (got 0)"
     assert proc.stdout == ""
+
+
+def test_robots_lists_the_robot_files_a_scenario_takes():
+    """``flexjoint robots``: the URDF files of example-robot-data as arm.urdf strings, with their
+    joints and the tips a chain can end at; every built-in robot scenario's file is among them."""
+    import tomllib
+
+    from flexjoint.scenario import scenario_dir
+
+    res = _run(["robots"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    used = [tomllib.loads(f.read_text()).get("arm", {}).get("urdf") for f in scenario_dir().iterdir()
+            if f.name.endswith(".toml")]
+    used = [u for u in used if u]
+    assert len(used) >= 2
+    for urdf in used:
+        line = next(ln for ln in lines if ln.startswith(urdf + " "))
+        assert "moving joints" in line and "[" in line
+    panda = next(ln for ln in lines if ln.startswith("example-robot-data:panda_description/urdf/panda.urdf "))
+    assert " 9 moving joints" in panda and "panda_hand_tcp (7)" in panda and "[panda-elastic]" in panda
+    xarm = next(ln for ln in lines if ln.startswith("example-robot-data:xarm_description/urdf/xarm7.urdf "))
+    assert "link_eef (7)" in xarm
+    # each listed string loads as it stands
+    import flexjoint
+
+    assert flexjoint.load_urdf(xarm.split()[0]).n == 7
+    assert "cannot be read" in lines[-1]
+    every = _run(["robots", "--all"]).output
+    assert "is not positive definite" in every

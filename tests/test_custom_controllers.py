@@ -115,7 +115,7 @@ def test_a_law_that_cannot_compile_is_refused_with_file_and_line(tmp_path, body,
         load_scenario(path)
     text = str(info.value)
     assert text.startswith("controller.kind: a law cannot be compiled:") and f"{law}:" in text
-    assert construct in text and "\n" not in text
+    assert construct in text and "\n" not in text and "::" not in text
     result = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "x")])
     assert result.exit_code == 2 and "Traceback" not in result.output
     # the same law runs in the Python loop when asked for, unless it is broken there too

@@ -251,3 +251,38 @@ def test_electric_metrics_and_pbc_under_the_current_loop():
     out = simulate_closed_loop(arm, pbc, paper_reference(), t_final=0.2, solver=RK4(2.5e-4),
                                x0=rest_state(arm, np.zeros(3), preload=True), v_max=40.0)
     assert out.status == "ok" and out.meta["loop"] == "compiled"
+
+
+def _read_csv(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return {name: np.array([float(r[k]) for r in rows[1:]]) for k, name in enumerate(rows[0])}
+
+
+@pytest.mark.parametrize("inductance", [4.8e-3, 0.0], ids=["L>0", "L=0"])
+def test_an_electric_runs_timeseries_holds_its_circuit(tmp_path, inductance):
+    """timeseries.csv of an electric run holds v_j (V) and i_j (A), and tau_m_j is km i_j: the
+    circuit L di/dt + R i + kb theta' - v rebuilt from the written samples (central differences
+    at the written rate, 1 kHz) is below 1 % of max |v|."""
+    from click.testing import CliRunner
+
+    from flexjoint.cli import main
+
+    out = tmp_path / "run"
+    res = CliRunner().invoke(main, ["run", "paper-sim1-electric", "--out", str(out), "--no-figures", "--set",
+                                    "simulation.t_final=0.5", "--set", f"drive.L={inductance}"])
+    assert res.exit_code == 0, res.output
+    col = _read_csv(out / "timeseries.csv")
+    assert np.diff(col["t"]).max() == pytest.approx(1e-3)
+    v_max = max(np.abs(col[f"v_{j}"]).max() for j in (1, 2, 3))
+    assert v_max > 5.0
+    for j in (1, 2, 3):
+        i, v, dtheta = col[f"i_{j}"], col[f"v_{j}"], col[f"dtheta_{j}"]
+        np.testing.assert_allclose(col[f"tau_m_{j}"], CIRCUIT["km"] * i, rtol=1e-15, atol=0)
+        di = np.gradient(i, col["t"])
+        residual = inductance * di + CIRCUIT["R"] * i + CIRCUIT["kb"] * dtheta - v
+        assert np.abs(residual[1:-1]).max() < 0.01 * v_max, (j, np.abs(residual).max())
+        if inductance == 0.0:
+            assert np.abs(residual).max() < 1e-12 * v_max

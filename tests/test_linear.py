@@ -89,3 +89,14 @@ def test_lqr_example_runs_a_linear_design_on_the_nonlinear_plant():
     lqr, sp = out["lqr"], out["sp"]
     assert lqr.status == sp.status == "ok" and lqr.meta["loop"] == "compiled"
     assert np.abs(lqr.e[-1]).max() < 5e-3 and np.abs(sp.e).max() < 1e-3
+
+
+def test_linearize_is_importable_from_the_package():
+    import flexjoint
+    from flexjoint import linearize as top
+
+    assert top is flexjoint.linearize is linearize and "linearize" in flexjoint.__all__
+    from flexjoint import presets
+
+    arm = presets.paper_arm()
+    np.testing.assert_array_equal(top(arm, np.zeros(3)).A, matrices(arm, np.zeros(3))[0])

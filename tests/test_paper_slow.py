@@ -76,8 +76,14 @@ def test_reproduce_writes_report(tmp_path):
     assert "1.057e-05" in report and "2.220e-05" in report
     assert "Every assumed value" in report and "## Conclusion" in report
     assert "- **Calibrated set** (`docs/calibration.md`: K = 1e6" in report
-    if json.loads((out / "paper-sim2" / "metrics.json").read_text())["status"] != "ok":
+    sim2 = json.loads((out / "paper-sim2" / "metrics.json").read_text())
+    if sim2["status"] != "ok":
         assert "diverged at t=" in report
+        # one vocabulary with the CLI: a diverged run's MISE is the one flexjoint run prints, over its part
+        assert f"{sim2['mise']:.3e} (over 0 … {sim2['t_final']:.4g} s)" in report
+    assert "| ok |" in report and "completed" not in report
+    # progress: a line per scenario as it ends, and per stage
+    assert "6/6 " in res.output and "drawing Figs. 3-9" in res.output and "] done" in res.output
     for fig in ("fig3_reference", "fig4_error_sim1", "fig5_torque_sim1", "fig6_fhat_joint2_sim1",
                 "fig7_error_sim2", "fig8_torque_sim2", "fig9_weights_joint2_sim2", "drift_sim1"):
         assert (out / "figures" / f"{fig}.png").stat().st_size > 10_000

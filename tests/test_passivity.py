@@ -61,3 +61,18 @@ def test_lyapunov_function_decreases_as_the_theorem_says():
 def test_it_tracks_on_the_paper_arm():
     res = simulate(load_scenario("paper-sim1", {"controller": {"kind": "pbc"}, "simulation.t_final": 2.0}))
     assert res.status == "ok" and res.metrics["max_abs_error"][1] < 1e-3
+
+
+def test_from_a_large_initial_error_on_a_soft_arm_the_error_goes_to_zero():
+    """"Global" in the law's title: from 0.3 rad of error on every joint, on joints 15x softer than
+    the paper arm's (K = 1e3 N m/rad), the tracking error decays to zero (measured: 0.3 rad at
+    t = 0, max |e| 0.0093 rad over t >= 2 s, 5e-4 rad over t >= 3.5 s)."""
+    res = simulate(load_scenario("paper-sim1", {
+        "controller": {"kind": "pbc", "pbc_lambda": 10.0, "pbc_k1": 30.0, "pbc_k2": 1.0}, "drive.K": 1e3,
+        "initial.q": [0.3, 0.3, 0.3], "simulation.t_final": 4.0}), warn=False)
+    assert res.status == "ok"
+    e = np.abs(res.e)
+    np.testing.assert_allclose(e[0], 0.3)
+    windows = [e[(res.t >= a) & (res.t < a + 0.5)].max() for a in np.arange(0.5, 4.0, 0.5)]
+    assert all(later < earlier for earlier, later in zip(windows, windows[1:])), windows
+    assert windows[-1] < 1e-3

@@ -9,7 +9,8 @@ The public surface:
   exact linearisation, and their composition with ``+``);
 - :mod:`flexjoint.conditions` (disturbance, measurement noise, torque saturation) and
   :mod:`flexjoint.compare` (controllers x conditions);
-- :mod:`flexjoint.plant`, :mod:`flexjoint.fuzzy`, :mod:`flexjoint.metrics`, :mod:`flexjoint.plots`.
+- :mod:`flexjoint.plant`, :mod:`flexjoint.fuzzy`, :mod:`flexjoint.metrics`, :mod:`flexjoint.plots`;
+- :func:`linearize` (the plant about an equilibrium as a python-control ``StateSpace``).
 
 Importing the package is cheap: every public name, and every submodule, is imported on first
 access (PEP 562 module ``__getattr__``), so ``flexjoint --help`` does not load NumPy, SciPy,
@@ -28,6 +29,7 @@ __all__ = [
     "load_scenario", "list_scenarios", "Scenario", "SimulationResult", "RK4", "Adaptive", "Link",
     "RigidArm", "Drive", "FlexibleArm", "Cubic", "Quintic", "Septic",
     "Sinusoid", "make_reference", "FlexjointError", "InputError", "build", "Joint", "modified_dh", "load_urdf",
+    "linearize",
 ]
 
 #: Public name -> the submodule (relative) it comes from; names absent here are submodules.
@@ -36,7 +38,7 @@ _ORIGIN = {
     "build": ".build",
     "FlexjointError": ".errors", "InputError": ".errors",
     "Drive": ".model", "FlexibleArm": ".model", "Link": ".model", "RigidArm": ".model", "Joint": ".model",
-    "modified_dh": ".model", "load_urdf": ".urdf",
+    "modified_dh": ".model", "load_urdf": ".urdf", "linearize": ".linear",
     "Cubic": ".reference", "Quintic": ".reference", "Septic": ".reference", "Sinusoid": ".reference",
     "make_reference": ".reference",
     "SimulationResult": ".results",

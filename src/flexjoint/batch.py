@@ -33,12 +33,13 @@ class _Job:
     grid: tuple  # dt, steps, every, hold, max_state
 
 
-def _job(index: int, scenario: Scenario):
+def _job(index: int, scenario: Scenario, warn: bool = True):
     """The compiled job of a scenario, or the prepared arguments of a Python-loop run."""
     from .specialised import plan, with_tau_max
 
     scenario, arm, controller, reference, kw = prepare(scenario)
-    warn_short_horizon(scenario)
+    if warn:
+        warn_short_horizon(scenario)
     solver = kw["solver"]
     compiled = None
     if isinstance(solver, RK4) and kw["engine"] == "fast" and "noise" not in kw:
@@ -79,14 +80,14 @@ def _failed_row(n: int, status: str) -> dict:
             "t_final": math.nan}
 
 
-def _run_chunk(scenarios: list[Scenario], start: int) -> list[dict]:
+def _run_chunk(scenarios: list[Scenario], start: int, warn: bool = True) -> list[dict]:
     from .engine import run_batch as run_compiled
 
     rows: list[dict | None] = [None] * len(scenarios)
     groups: dict[tuple, list[_Job]] = {}
     for i, sc in enumerate(scenarios):
         try:
-            job, python_run = _job(start + i, sc)
+            job, python_run = _job(start + i, sc, warn)
         except InputError as exc:  # e.g. a step above this variant's RK4 stability bound
             n = sc._built[0].n if sc._built is not None else len(sc.arm.links or ())
             rows[i] = {**_failed_row(n, f"invalid ({exc})"), "loop": "none", "wall_time": 0.0}
@@ -123,14 +124,15 @@ def _run_chunk(scenarios: list[Scenario], start: int) -> list[dict]:
     return rows  # type: ignore[return-value]
 
 
-def iter_batch(scenarios: Iterable[Scenario], chunk: int = 256) -> Iterator[dict]:
+def iter_batch(scenarios: Iterable[Scenario], chunk: int = 256, warn: bool = True) -> Iterator[dict]:
     """Metrics rows of ``scenarios``, in order, computed ``chunk`` runs at a time.
 
     Each row holds :func:`flexjoint.metrics.summary`'s keys (mise, rms_error, max_abs_error,
     max_abs_torque, status, t_final), ``loop`` ("compiled-batch" or "python") and ``wall_time``
     (s; for a compiled group, the group's wall time over its size, so the rows add up to the
     wall time). A diverging run is a row with its status, and so is a run the engine refuses
-    before it starts (``invalid (...)``, e.g. a step above its RK4 stability bound).
+    before it starts (``invalid (...)``, e.g. a step above its RK4 stability bound). With ``warn``,
+    a ``t_final`` that ends before a rest-to-rest reference does warns once per process.
     """
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
@@ -139,11 +141,11 @@ def iter_batch(scenarios: Iterable[Scenario], chunk: int = 256) -> Iterator[dict
     for sc in scenarios:
         buf.append(sc)
         if len(buf) == chunk:
-            yield from _run_chunk(buf, start)
+            yield from _run_chunk(buf, start, warn)
             start += len(buf)
             buf = []
     if buf:
-        yield from _run_chunk(buf, start)
+        yield from _run_chunk(buf, start, warn)
 
 
 def run_batch(scenarios: Iterable[Scenario], chunk: int = 256, threads: int | None = None) -> list[dict]:

@@ -40,6 +40,11 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except FlexjointError as exc:
             _fail(exc)
+        except BrokenPipeError:  # the reader of stdout left (| head): nothing more to say, to anyone
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            sys.exit(1)
         except OSError as exc:  # an output folder that cannot be written, a full disk, ...
             click.echo(f"flexjoint: error: {exc.filename or 'output'}: {exc.strerror or exc}; "
                        "choose a writable --out folder", err=True)
@@ -95,6 +100,48 @@ def list_cmd() -> None:
         click.echo(f"{name:<{width}}  {description}".rstrip())
 
 
+@main.command("robots")
+@click.option("--all", "show_all", is_flag=True, help="Also list the files flexjoint cannot read, and why.")
+def robots_cmd(show_all: bool) -> None:
+    """List the robot files (URDF) of the installed robot package, as arm.urdf takes them.
+
+    Each line: the arm.urdf string, the file's moving joints, the leaf links a chain can end at
+    (arm.tip, with the revolute joints from the root to it) and the built-in scenarios that use
+    it."""
+    from importlib import metadata
+
+    from .scenario import scenario_dir
+    from .urdf import installed_robots
+
+    found = installed_robots()
+    used: dict[str, list[str]] = {}
+    import tomllib
+
+    for f in sorted(scenario_dir().iterdir(), key=lambda p: p.name):
+        if f.name.endswith(".toml"):
+            urdf = tomllib.loads(f.read_text()).get("arm", {}).get("urdf")
+            if urdf:
+                used.setdefault(urdf, []).append(f.name[:-5])
+    version = metadata.version("example-robot-data")
+    readable = [r for r in found if "error" not in r]
+    click.echo(f"robot files of example-robot-data {version} (scenario key arm.urdf; arm.tip = a link of the chain):")
+    width = max((len(r["path"]) for r in readable), default=0)
+    for r in readable:
+        ranked = sorted(r["tips"].items(), key=lambda item: -item[1])
+        tips = ", ".join(f"{leaf} ({k})" for leaf, k in ranked[:3]) or "no revolute chain"
+        tips += f", +{len(ranked) - 3} more" if len(ranked) > 3 else ""
+        note = f"  [{', '.join(used[r['path']])}]" if r["path"] in used else ""
+        click.echo(f"{r['path']:<{width}}  {r['joints']:>2} moving joints  tips: {tips}{note}")
+    refused = [r for r in found if "error" in r]
+    if refused and show_all:
+        click.echo("files flexjoint cannot read:")
+        for r in refused:
+            click.echo(f"{r['path']}  {r['error']}")
+    elif refused:
+        click.echo(f"({len(refused)} more files cannot be read, e.g. an inertia that is not positive definite: "
+                   "flexjoint robots --all says why)")
+
+
 class _Folder(click.Path):
     """An output folder: an empty string is refused (it is not the current folder)."""
 
@@ -137,7 +184,8 @@ def run(scenario: str, out: Path | None, sets: tuple[str, ...], no_figures: bool
         m = write_run(result, sc, out, figures=not no_figures)
     fmt = lambda xs: "[" + ", ".join(f"{x:.3g}" for x in xs) + "]"  # noqa: E731
     loop = f"{result.meta['loop']} loop" + (f", {result.meta['code']} code" if "code" in result.meta else "")
-    click.echo(f"{sc.name}: {m['status']}  MISE={m['mise']:.4g} rad^2  max|e|={fmt(m['max_abs_error'])} rad  "
+    over = f" (over 0 … {m['t_final']:.4g} s)" if result.diverged else ""
+    click.echo(f"{sc.name}: {m['status']}  MISE={m['mise']:.4g} rad^2{over}  max|e|={fmt(m['max_abs_error'])} rad  "
                f"max|tau_m|={fmt(m['max_abs_torque'])} N m  ({result.meta['steps']} steps, "
                f"{result.meta['wall_time']:.1f} s wall; {loop}) -> {out}")
     if result.diverged:

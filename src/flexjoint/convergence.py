@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .api import simulate
+from .errors import InputError
 from .scenario import Scenario, load_scenario
 
 
@@ -24,6 +25,12 @@ def dt_study(scenario: Scenario | str, dts: list[float]) -> list[StudyRow]:
     ``simulation.output_dt`` is kept fixed so that every run's MISE uses the same samples.
     """
     base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if not dts:
+        raise InputError("--dt", "give at least one step, e.g. --dt 5e-4 --dt 2.5e-4")
+    repeated = sorted({dt for dt in dts if list(dts).count(dt) > 1})
+    if repeated:
+        raise InputError("--dt", f"{', '.join(f'{dt:g}' for dt in repeated)} s is given more than once; a study "
+                                 "compares different steps (e.g. --dt 5e-4 --dt 2.5e-4)")
     rows: list[StudyRow] = []
     prev = None
     for dt in sorted(dts, reverse=True):

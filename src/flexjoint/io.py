@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -17,14 +18,21 @@ if TYPE_CHECKING:  # imported where used: many modules import this one for atomi
 
 
 def timeseries_columns(result: SimulationResult) -> tuple[list[str], np.ndarray]:
-    """Column names and the (N, columns) table of ``timeseries.csv``."""
+    """Column names and the (N, columns) table of ``timeseries.csv``.
+
+    Time first, then per joint ``q_ref``, ``q``, ``dq``, ``theta``, ``dtheta``, ``e`` (rad, rad/s)
+    and ``tau_m`` (the motor torque, N m); an electric drive adds its motor voltage ``v`` (V) and
+    armature current ``i`` (A), with ``tau_m`` = km i; then every adaptive weight."""
     import numpy as np
 
     n = result.n
     names = ["t"]
     cols = [result.t[:, None]]
-    for label, arr in (("q_ref", result.q_ref), ("q", result.q), ("dq", result.dq), ("theta", result.theta),
-                       ("dtheta", result.dtheta), ("e", result.e), ("tau_m", result.tau)):
+    series = [("q_ref", result.q_ref), ("q", result.q), ("dq", result.dq), ("theta", result.theta),
+              ("dtheta", result.dtheta), ("e", result.e), ("tau_m", result.motor_torque)]
+    if result.electric:
+        series += [("v", result.voltage), ("i", result.current)]
+    for label, arr in series:
         names += [f"{label}_{j + 1}" for j in range(n)]
         cols.append(arr)
     for key, w in result.weights.items():
@@ -76,7 +84,9 @@ def write_run(result: SimulationResult, scenario: Scenario, out: Path, figures: 
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "scenario.toml", dump_scenario(scenario))
     metrics = dict(result.metrics)
-    metrics["meta"] = {k: v for k, v in result.meta.items() if isinstance(v, (int, float, str))}
+    # JSON has no infinity: a limit that is off (max_state = inf) is written as the string "inf"
+    metrics["meta"] = {k: v if not isinstance(v, float) or math.isfinite(v) else repr(v)
+                       for k, v in result.meta.items() if isinstance(v, (int, float, str))}
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     if not figures:
         write_timeseries(result, out / "timeseries.csv")

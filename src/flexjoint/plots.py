@@ -69,6 +69,17 @@ def _agg_axes():
     return fig.add_subplot()
 
 
+def _legend(ax, ncol: int, fontsize: float = 8) -> None:
+    """The legend in a band of its own above the data: the y range grows by the band's height, so
+    no curve runs under the legend."""
+    labels = len(ax.get_legend_handles_labels()[1])
+    rows = -(-labels // ncol)
+    lo, hi = ax.get_ylim()
+    band = 0.075 * rows * fontsize / 8 + 0.04
+    ax.set_ylim(lo, hi + (hi - lo) * band / (1.0 - band))
+    ax.legend(fontsize=fontsize, ncol=ncol, loc="upper left", framealpha=0.9)
+
+
 def _mark_divergence(ax, result) -> None:
     if result.diverged:
         ax.axvline(result.t[-1], color="crimson", ls="--", lw=1)
@@ -76,13 +87,13 @@ def _mark_divergence(ax, result) -> None:
                 transform=ax.get_xaxis_transform(), fontsize=8)
 
 
-def plot_reference(result, ax=None):
+def plot_reference(result, ax=None, title: str | None = None):
     """Desired joint angles q_ref(t) (the paper's Fig. 3)."""
     ax = _axes(ax)
     for j in range(result.n):
         ax.plot(*thin(result.t, result.q_ref[:, j]), lw=1.6 - 0.3 * j, label=f"joint {j + 1}")
-    ax.set(xlabel="time (s)", ylabel="q_ref (rad)", title="Desired trajectory, eq. (63)")
-    ax.legend(fontsize=8)
+    ax.set(xlabel="time (s)", ylabel="q_ref (rad)", title=title or "Desired trajectory")
+    _legend(ax, ncol=min(result.n, 7))
     ax.grid(alpha=0.3)
     return ax
 
@@ -92,7 +103,7 @@ def _plot_joints(result, values, ax, ylabel: str, title: str, label: str):
     for j in range(result.n):
         ax.plot(*thin(result.t, values[:, j]), lw=1, label=f"{label}{j + 1}")
     ax.set(xlabel="time (s)", ylabel=ylabel, title=title)
-    ax.legend(fontsize=8)
+    _legend(ax, ncol=min(result.n, 7))
     ax.grid(alpha=0.3)
     _mark_divergence(ax, result)
     return ax
@@ -127,6 +138,10 @@ def plot_currents(result, ax=None, title: str | None = None):
     return _plot_joints(result, result.current, ax, "i (A)", title or "Armature current", "motor ")
 
 
+def _symbol(key: str) -> str:
+    return {"f_hat": "f̂", "y_hat": "ŷ"}.get(key, key)
+
+
 def plot_weights(result, key: str, joint: int, ax=None, title: str | None = None):
     """The nine adaptive weights ``key`` ("f_hat" or "y_hat") of one joint (0-based) over time
     (the paper's Fig. 6 and 9). Rules are labelled in Table 1 order."""
@@ -136,10 +151,10 @@ def plot_weights(result, key: str, joint: int, ax=None, title: str | None = None
     for l in range(w.shape[1]):
         ax.plot(*thin(result.t, w[:, l]), lw=1, label=f"{l + 1} ({RULES[l][0]},{RULES[l][1]})" if rules else f"{l + 1}",
                 ls="-" if l < 5 else "--")
-    sym = {"f_hat": "f̂", "y_hat": "ŷ"}.get(key, key)
+    sym = _symbol(key)
     unit = " (N m)" if key in ("f_hat", "y_hat") else ""
     ax.set(xlabel="time (s)", ylabel=f"{sym}{unit}", title=title or f"Controller state {sym}, joint {joint + 1}")
-    ax.legend(fontsize=7, ncol=3)
+    _legend(ax, ncol=5, fontsize=7)
     ax.grid(alpha=0.3)
     _mark_divergence(ax, result)
     return ax
@@ -169,6 +184,7 @@ def _blank(ax):
     ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.yaxis.set_major_formatter(ScalarFormatter())
     ax.set_prop_cycle(None)
+    ax.set_autoscale_on(True)  # a legend band set the y limits of the figure before
     ax.relim()
     ax.autoscale_view()
     return ax
@@ -185,14 +201,15 @@ def run_figures(result, folder) -> list:
     folder.mkdir(parents=True, exist_ok=True)
     name = result.meta.get("scenario", "run")
     ax = _agg_axes()
-    draws = [("reference", lambda a: plot_reference(result, ax=a)),
+    draws = [("reference", lambda a: plot_reference(result, ax=a, title=f"Desired trajectory — {name}")),
              ("tracking_error", lambda a: plot_errors(result, ax=a, title=f"Tracking error — {name}")),
              ("motor_torque", lambda a: plot_torques(result, ax=a, title=f"Motor torque — {name}")),
              ("joint_deflection", lambda a: plot_deflections(result, ax=a, title=f"Joint deflection — {name}"))]
     if result.electric:
         draws += [("motor_voltage", lambda a: plot_voltages(result, ax=a, title=f"Motor voltage — {name}")),
                   ("motor_current", lambda a: plot_currents(result, ax=a, title=f"Armature current — {name}"))]
-    draws += [(f"{key}_joint{j + 1}", lambda a, key=key, j=j: plot_weights(result, key, j, ax=a))
+    draws += [(f"{key}_joint{j + 1}", lambda a, key=key, j=j: plot_weights(
+        result, key, j, ax=a, title=f"Controller state {_symbol(key)}, joint {j + 1} — {name}"))
               for key in result.weights for j in range(result.n)]
     paths = []
     for i, (stem, draw) in enumerate(draws):
@@ -202,6 +219,9 @@ def run_figures(result, folder) -> list:
     return paths
 
 
+#: The default title of each kind.
+TITLES = {"reference": "Desired trajectory", "errors": "Tracking error", "torques": "Motor torque",
+          "deflections": "Joint deflection", "voltages": "Motor voltage", "currents": "Armature current"}
 #: ``result.plot(kind)``: the figure functions by kind (the CLI's figures use the same ones).
 KINDS = {"reference": plot_reference, "errors": plot_errors, "torques": plot_torques,
          "deflections": plot_deflections, "voltages": plot_voltages, "currents": plot_currents}
@@ -210,8 +230,11 @@ KINDS = {"reference": plot_reference, "errors": plot_errors, "torques": plot_tor
 def plot(result, kind: str = "errors", joint: int | None = None, ax=None, title: str | None = None):
     """The figure of one ``kind`` of a result (see :meth:`flexjoint.results.SimulationResult.plot`):
     one of :data:`KINDS`, ``"weights"`` (the controller's first state) or a state's name, with
-    ``joint`` 1-based. Returns the matplotlib Figure."""
+    ``joint`` 1-based. The title names the run's scenario unless ``title`` is given. Returns the
+    matplotlib Figure."""
     from .errors import InputError
+
+    name = result.meta.get("scenario")
 
     if kind == "weights" or kind in result.weights:
         key = kind if kind in result.weights else next(iter(result.weights), None)
@@ -220,9 +243,13 @@ def plot(result, kind: str = "errors", joint: int | None = None, ax=None, title:
         j = 1 if joint is None else int(joint)
         if not 1 <= j <= result.n:
             raise InputError("joint", f"must be 1..{result.n}, got {joint}")
+        if title is None and name:
+            title = f"Controller state {_symbol(key)}, joint {j} — {name}"
         return plot_weights(result, key, j - 1, ax=ax, title=title).figure
     if kind not in KINDS:
         raise InputError("kind", f"unknown plot {kind!r}; choose one of {', '.join([*KINDS, 'weights', *result.weights])}")
     if kind in ("voltages", "currents") and not result.electric:
         raise InputError("kind", f"{kind} needs an electric drive (drive.R, L, kb, km)")
-    return KINDS[kind](result, ax=ax, **({} if kind == "reference" else {"title": title})).figure
+    if title is None and name:
+        title = f"{TITLES[kind]} — {name}"
+    return KINDS[kind](result, ax=ax, title=title).figure

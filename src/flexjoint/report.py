@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -74,7 +74,13 @@ def _diag(q: list) -> str:
 
 
 def _status(result) -> str:
-    return "completed" if not result.diverged else f"**{result.status}**"
+    # the CLI's words: "ok", or the divergence status
+    return "ok" if not result.diverged else f"**{result.status}**"
+
+
+def _mise_text(result, mise: float) -> str:
+    """MISE as the CLI prints it; a diverged run's covers the part it simulated."""
+    return _fmt(mise) if not result.diverged else f"{_fmt(mise)} (over 0 … {result.t[-1]:.4g} s)"
 
 
 def _figures(results: dict, fig_dir: Path, part: int | None = None, parts: int = 1) -> dict[str, str]:
@@ -236,7 +242,7 @@ def _sim2_diagnosis(s2, diagnostics: dict) -> list[str]:
              "tracking too, without a runaway within 1 s). What does not depend on the step is the loss of tracking. "
              "Diagnostic variants, each over 2 s:"]
     for label, res in diagnostics.items():
-        lines.append(f"  - {label}: {res.status if res.diverged else 'completed, MISE ' + _fmt(res.metrics['mise'])}.")
+        lines.append(f"  - {label}: {res.status if res.diverged else 'ok, MISE ' + _fmt(res.metrics['mise'])}.")
     lines.append("  So the decentralized law itself fails on this drive set; the compensator with γ = 5000 makes it "
                  "fail sooner. We show `paper-sim2-stiff` beside it.")
     return lines
@@ -269,20 +275,21 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
     for name in [n for n in SCENARIOS + CALIBRATED if n in results]:
         r = results[name]
         paper = PAPER_MISE.get(name.removesuffix("-stiff").removesuffix("-calibrated"))
-        ours = m[name]["mise"] if not r.diverged else float("nan")
-        ratio = f"{ours / paper:.2f}" if paper and np.isfinite(ours) else "—"
+        ours = m[name]["mise"]
+        ratio = f"{ours / paper:.2f}" if paper and np.isfinite(ours) and not r.diverged else "—"
         torque = ", ".join(f"{x:.3g}" for x in m[name]["max_abs_torque"])
-        lines.append(f"| `{name}` | {scenarios[name].controller.kind} | {_fmt(paper)} | {_fmt(ours)} | {ratio} | "
+        lines.append(f"| `{name}` | {scenarios[name].controller.kind} | {_fmt(paper)} | {_mise_text(r, ours)} | {ratio} | "
                      f"{_status(r)} | {torque} |")
     lines += ["", "The stiff run is compared with the paper's Simulation 2 value; the calibrated runs use the drive set "
               "and Q that `docs/calibration.md` in the flexjoint repository proposes. MISE is eq. (64), (1/T)∫(e₁² + e₂² + e₃²)dt in rad², over the simulated horizon "
-              "(20 s unless the run diverged; a diverged run has no MISE)."]
+              "(20 s; a diverged run's MISE covers the part it simulated, as `flexjoint run` prints it, and is not compared "
+              "with the paper's)."]
 
     # Discussion, computed from the runs
     lines += ["", "## Where and why we differ from the paper", ""]
     if not s1.diverged:
         ratio1 = m["paper-sim1"]["mise"] / PAPER_MISE["paper-sim1"]
-        lines.append(f"- **Simulation 1** completes; our MISE is {ratio1:.2f}× the paper's. The paper's motor table "
+        lines.append(f"- **Simulation 1** runs ok; our MISE is {ratio1:.2f}× the paper's. The paper's motor table "
                      "(J, B, r) and the joint stiffness K are missing, so our drive values are assumed (below); "
                      "the default set was picked (docs/paper-notes.md) so that the torque scale and the MISE order match, which "
                      "makes the agreement of order a consequence of that choice, not an independent confirmation.")
@@ -306,12 +313,12 @@ def write_report(results: dict, scenarios: dict, out: Path, wall: float, diagnos
         lines += _sim2_diagnosis(s2, diagnostics)
     else:
         ratio2 = m["paper-sim2"]["mise"] / PAPER_MISE["paper-sim2"]
-        lines.append(f"- **Simulation 2** on the default drives completes with MISE {ratio2:.2f}× the paper's.")
+        lines.append(f"- **Simulation 2** on the default drives runs ok, with MISE {ratio2:.2f}× the paper's.")
     if s2s.diverged:
         lines.append(f"- `paper-sim2-stiff` {s2s.status}.")
     else:
         ratio_s = m["paper-sim2-stiff"]["mise"] / PAPER_MISE["paper-sim2"]
-        lines.append(f"- `paper-sim2-stiff` (r = 0.01, J = 2e-3, K = 1e6) completes; its MISE is {ratio_s:.2f}× the "
+        lines.append(f"- `paper-sim2-stiff` (r = 0.01, J = 2e-3, K = 1e6) runs ok; its MISE is {ratio_s:.2f}× the "
                      f"paper's Simulation 2 value, with peak torque {max(m['paper-sim2-stiff']['max_abs_torque']):.3g} N·m. "
                      "It is a different drive set from Simulation 1's, so the paper's two numbers do not come from one "
                      "parameter set in our runs.")
@@ -413,21 +420,35 @@ def reproduce(out: Path, jobs: int = 2, echo=print) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     results, scenarios = {}, {}
+    names = SCENARIOS + CALIBRATED
+
+    def stage(text: str) -> None:
+        echo(f"[{time.perf_counter() - start:5.1f} s] {text}")
+
+    stage(f"running {len(names)} scenarios in {jobs} process{'es' * (jobs > 1)} (a structure not yet compiled "
+          "prints its compile notice first; each takes about 10-40 s once)")
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        names = SCENARIOS + CALIBRATED
-        for name, sc, result in pool.map(_run_one, names, [str(out)] * len(names)):
+        futures = [pool.submit(_run_one, name, str(out)) for name in names]
+        for k, future in enumerate(as_completed(futures), 1):
+            name, sc, result = future.result()
             results[name], scenarios[name] = result, sc
-            echo(f"{name}: {result.status}, MISE={result.metrics['mise']:.4g}, {result.meta['wall_time']:.1f} s")
+            stage(f"{k}/{len(names)} {name}: {result.status}, MISE={result.metrics['mise']:.4g} rad^2, "
+                  f"{result.meta['wall_time']:.1f} s")
         # the report's figures are drawn by the workers while this process runs the diagnostics
+        stage("drawing Figs. 3-9 and the drift figure" + (", and running the Simulation 2 diagnostics (2 s each)"
+                                                          if results["paper-sim2"].diverged else ""))
         drawn = [pool.submit(_figures, results, out / "figures", part, jobs) for part in range(jobs)]
         diagnostics = _run_diagnostics() if results["paper-sim2"].diverged else {}
         figures = [f.result() for f in drawn][0]
         sim1 = results["paper-sim1"]
         from .animate import animate
 
+        stage("animating Simulation 1 (paper-sim1/arm.gif)")
         animate(sim1.t, sim1.q, sim1.q_ref, sim1.arm.rigid, out / "paper-sim1" / "arm.gif", fps=10, speed=4.0,
                 title="Simulation 1 (paper-sim1)")
-    return write_report(results, scenarios, out, time.perf_counter() - start, diagnostics, figures)
+    path = write_report(results, scenarios, out, time.perf_counter() - start, diagnostics, figures)
+    stage("done")
+    return path
 
 
 def _residual_motion(result, name: str) -> str:

@@ -23,6 +23,7 @@ from pydantic import (
     PrivateAttr,
     SerializeAsAny,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -232,7 +233,18 @@ class SimulationSpec(_Strict):
     rtol: PositiveFloat = 1e-8
     atol: PositiveFloat = 1e-10
     max_step: PositiveFloat = 1e-3
-    max_state: PositiveFloat = 1e4
+    max_state: float = Field(default=1e4, gt=0, allow_inf_nan=True,
+                             description="runaway limit on |state| (inf: no limit; a non-finite state still "
+                                         "ends the run)")
+
+    @field_validator("control_rate")
+    @classmethod
+    def _sampled_within_run(cls, rate: float | None, info: ValidationInfo) -> float | None:
+        t_final = info.data.get("t_final")
+        if rate is not None and t_final is not None and 1.0 / rate > t_final:
+            raise ValueError(f"{rate:g} Hz samples every {1.0 / rate:g} s, longer than t_final = {t_final:g} s: "
+                             f"the control would never be sampled after t = 0; raise it above {1.0 / t_final:g} Hz")
+        return rate
 
 
 class Scenario(_Strict):
@@ -318,12 +330,25 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def parse_assignment(item: str) -> tuple[str, Any]:
-    """Split ``key=value`` from the command line."""
+def plain(value: Any) -> Any:
+    """A Python value as TOML would give it: NumPy arrays and scalars as lists and numbers,
+    tuples as lists (what a Python user passes is taken wherever the same list would be)."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    return value
+
+
+def parse_assignment(item: str) -> tuple[str, str]:
+    """Split ``key=value`` from the command line. The value stays text: :func:`load_scenario`
+    parses it as TOML, once (so ``drive.K="1e5"``, a quoted string, stays a string)."""
     key, sep, value = item.partition("=")
     if not sep or not key.strip():
         raise InputError("--set", f"expected key=value (e.g. drive.K=1e5), got {item!r}")
-    return key.strip(), parse_value(value.strip())
+    return key.strip(), value.strip()
 
 
 def _expand_arm(raw: dict) -> None:
@@ -387,10 +412,25 @@ def _format_error(exc: ValidationError) -> InputError:
     if err["type"] == "value_error":
         return InputError(loc, str(err["ctx"]["error"]))
     if err["type"] == "missing":
+        parent = err["loc"][:-1]
+        unknown = [e["loc"][-1] for e in errors if e["type"] == "extra_forbidden" and e["loc"][:-1] == parent]
+        if unknown:
+            import difflib
+
+            near = difflib.get_close_matches(str(unknown[0]), [str(err["loc"][-1])], n=1, cutoff=0.5)
+            where = ".".join(str(p) for p in (*parent, unknown[0]))
+            return InputError(loc, f"is required, and {where} is not a key" +
+                              (f" (a misspelling of {err['loc'][-1]}?)" if near else ""))
         return InputError(loc, "is required")
     got = err.get("input")
     got_text = "" if isinstance(got, dict) else f" (got {got!r})"
-    return InputError(loc, f"{err['msg']}{got_text}")
+    fix = ""
+    if isinstance(got, str) and err["type"] in ("float_type", "int_type", "list_type", "bool_type") \
+            and not isinstance(parse_value(got), str):
+        fix = "; write it without quotes"
+    elif err["type"] == "string_type" and isinstance(got, (int, float, bool)):
+        fix = "; write it in quotes"
+    return InputError(loc, f"{err['msg']}{got_text}{fix}")
 
 
 def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
@@ -459,6 +499,24 @@ def _controller_section(raw: dict, overridden: set[str], file_kind: Any, base: P
     except ValidationError as exc:
         err = _format_error(exc)
         raise InputError(f"controller.{err.field}", err.problem) from None
+    if before is not None:
+        kept = [k for k in section if k != "kind" and k in before.model_fields and
+                not any(o == f"controller.{k}" or o.startswith(f"controller.{k}.") for o in overridden)]
+        if kept:
+            _notice(f"controller.kind = {kind!r} keeps the scenario's {', '.join(f'controller.{k}' for k in kept)} "
+                    "in place of its own defaults (set them too to change them)")
+
+
+_noticed: set = set()
+
+
+def _notice(text: str) -> None:
+    """One line on stderr, once per process."""
+    if text not in _noticed:
+        _noticed.add(text)
+        import sys
+
+        print(f"flexjoint: note: {text}", file=sys.stderr, flush=True)
 
 
 def _short(value: Any) -> str:
@@ -475,8 +533,9 @@ def _record_overrides(raw: dict, overrides: dict) -> None:
     """A changed scenario says so: its name gets the overrides (``paper-sim1 (drive.K=5e+04)``),
     its provenance lists them, and a step-size study of the unchanged scenario is marked as not
     applying."""
-    text = ", ".join(f"{k}={_short(parse_value(v) if isinstance(v, str) else v)}" for k, v in overrides.items())
-    raw["name"] = f"{raw.get('name', 'scenario')} ({text})"
+    text = ", ".join(f"{k}={_short(v)}" for k, v in overrides.items())
+    if isinstance(raw.get("name", ""), str):  # else the schema refuses it, as it stands
+        raw["name"] = f"{raw.get('name', 'scenario')} ({text})"
     provenance = dict(raw.get("provenance") or {}) if isinstance(raw.get("provenance"), dict) else {}
     provenance["overrides"] = text
     study = provenance.get("dt_study")
@@ -505,18 +564,23 @@ def _normal_part(part: str, base: Path | None) -> str:
     return part
 
 
-def validate_raw(raw: dict, overrides: dict[str, Any] | None = None, base: Path | None = None) -> Scenario:
+def validate_raw(raw: dict, overrides: dict[str, Any] | None = None, base: Path | None = None,
+                 parsed: bool = False) -> Scenario:
     """Apply overrides to a raw scenario dictionary, validate it, check every value is used, and
-    build its objects once (model-level checks: inertia definiteness, per-joint sizes)."""
+    build its objects once (model-level checks: inertia definiteness, per-joint sizes).
+
+    Override values that are strings are parsed as TOML, unless ``parsed`` says they already
+    were (a sweep's design values): a value is parsed once, so a quoted string stays a string."""
     raw = copy.deepcopy(raw)
     overrides = {} if overrides is None else overrides
     if not isinstance(overrides, dict) or not all(isinstance(k, str) and k for k in overrides):
         raise InputError("overrides", f"must be a dict of dotted keys to values, e.g. {{\"drive.K\": 1e5}}; got "
                                       f"{type(overrides).__name__} {str(overrides)[:60]}")
+    overrides = {k: plain(parse_value(v) if isinstance(v, str) and not parsed else v) for k, v in overrides.items()}
     file_kind = raw.get("controller", {}).get("kind") if isinstance(raw.get("controller"), dict) else None
     solver_before = raw.get("simulation", {}).get("solver", "rk4") if isinstance(raw.get("simulation"), dict) else "rk4"
     for key, value in overrides.items():
-        _apply(raw, key, parse_value(value) if isinstance(value, str) else value)
+        _apply(raw, key, value)
     if overrides:
         _record_overrides(raw, overrides)
     _expand_arm(raw)

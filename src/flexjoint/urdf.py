@@ -167,3 +167,35 @@ def load_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
     file = resolve(path)
     bodies, edges, reductions = read_tree(file)
     return serial_arm(str(path), bodies, edges, base=base, tip=tip, gravity=gravity, reductions=reductions)
+
+
+
+def installed_robots() -> list[dict]:
+    """The URDF files of the installed robot package (``example-robot-data``, the ``[robots]``
+    extra), sorted by path, each as ``{"path": "example-robot-data:<path>", "joints": moving
+    joints of the file, "tips": {leaf link: revolute joints from the root to it}}`` (leaves a
+    prismatic or floating joint leads to are left out: a chain cannot hold them); a file the
+    parser refuses has ``"error"`` instead."""
+    root = resolve(PACKAGE_PREFIX)
+    found = []
+    for file in sorted(root.rglob("*.urdf")):
+        entry = {"path": PACKAGE_PREFIX + file.relative_to(root).as_posix()}
+        try:
+            bodies, edges, _ = read_tree(file)
+        except InputError as exc:
+            found.append({**entry, "error": str(exc).replace(str(file), file.name)})
+            continue
+        into = {e.child: e for e in edges}
+        parents = {e.parent for e in edges}
+        tips = {}
+        for leaf in (b for b in bodies if b not in parents):
+            count, link, ok = 0, leaf, True
+            while link in into:
+                edge = into[link]
+                count += edge.kind in ("revolute", "continuous")
+                ok = ok and edge.kind in ("revolute", "continuous", "fixed")
+                link = edge.parent
+            if ok and count:
+                tips[leaf] = count
+        found.append({**entry, "joints": sum(e.kind != "fixed" for e in edges), "tips": tips})
+    return found

@@ -42,7 +42,7 @@ class TraceError(Exception):
 
     def __init__(self, problem: str, where: str = "", construct: str = ""):
         self.problem, self.where, self.construct = problem, where, construct
-        text = problem if not where else f"{where}: {construct + ': ' if construct else ''}{problem}"
+        text = problem if not where else f"{where}: {'`' + construct + '`: ' if construct else ''}{problem}"
         super().__init__(text)
 
 

@@ -25,7 +25,8 @@ def _invalid_row(exc: InputError) -> dict:
 
 def run_chunk(base: tuple[dict, Path | None], runs: Sequence[Run], threads: int | None = None) -> Chunk:
     """Metrics rows of ``runs``: overrides on ``base``, the raw scenario and the folder its
-    relative files (a user's law, a robot file) are relative to.
+    relative files (a user's law, a robot file) are relative to. It does not warn (the sweep's
+    own process warns once, for the base scenario).
 
     A run whose values the scenario schema refuses (a sampled negative stiffness, say) is a
     row with status ``invalid (...)``; a diverging run is a row with its status.
@@ -39,14 +40,14 @@ def run_chunk(base: tuple[dict, Path | None], runs: Sequence[Run], threads: int 
     valid, rows = [], {}
     for run in runs:
         try:
-            valid.append((run, validate_raw(base_raw, run.overrides, folder)))
+            valid.append((run, validate_raw(base_raw, run.overrides, folder, parsed=True)))
         except InputError as exc:
             rows[run.run_id] = _invalid_row(exc)
     before = numba.get_num_threads()
     if threads is not None:
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        for (run, _), row in zip(valid, iter_batch([sc for _, sc in valid], chunk=max(1, len(valid)))):
+        for (run, _), row in zip(valid, iter_batch([sc for _, sc in valid], chunk=max(1, len(valid)), warn=False)):
             rows[run.run_id] = row
     finally:
         numba.set_num_threads(before)
@@ -72,8 +73,19 @@ def _client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError("--scheduler", f"cannot reach a Dask scheduler at {scheduler!r} ({exc}); "
                              "give its address as tcp://HOST:PORT") from None
-    cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    import signal
+    import threading
+
+    # Ctrl-C reaches every process of the terminal's group: the workers (started ignoring it,
+    # which they inherit) leave it to this process, which stops the sweep with one line
+    ignore = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignore else None
+    try:
+        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    finally:
+        if ignore:
+            signal.signal(signal.SIGINT, previous)
     return Client(cluster)
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from .plot import (LINE_COLORS, MAX_LINES, _check, _distinct, _float, _fmt, _label, _new_figure, _read, _wants_log,
-                   parameters, save, status_class)
+                   name_the_sweep, parameters, save, status_class)
 
 KINDS = ("hist", "ecdf")
 
@@ -56,7 +56,7 @@ def distribution_figure(rows: list[dict], params: list[str], metric: str, kind: 
                  + (f" ({left} run{'s' * (left != 1)} not ok or not finite, left out)" if left else ""), fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return fig
+    return name_the_sweep(fig, rows, params)
 
 
 

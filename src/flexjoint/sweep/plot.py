@@ -23,7 +23,7 @@ from matplotlib.patches import Rectangle
 
 from ..errors import InputError
 from .store import columns as _columns
-from .store import find_table, read_table
+from .store import find_table, read_results
 
 #: Columns every table has; with the per-joint metrics, the columns that are not parameters.
 FIXED_COLUMNS = ("run_id", "scenario", "seed", "sample", "mise", "t_final", "status", "loop", "wall_time")
@@ -171,10 +171,21 @@ def figure(rows: list[dict], params: list[str], x: str, metric: str, y: str | No
     """
     _check(rows, params, metric, ("--x", x), ("--y", y))
     if y is None:
-        return _line_figure(rows, params, x, metric, log)
-    if max(len(_distinct(rows, x)), len(_distinct(rows, y))) > MAX_GRID:
-        return _scatter_figure(rows, x, y, metric, log)
-    return _heatmap_figure(rows, x, y, metric, log)
+        fig = _line_figure(rows, params, x, metric, log)
+    elif max(len(_distinct(rows, x)), len(_distinct(rows, y))) > MAX_GRID:
+        fig = _scatter_figure(rows, x, y, metric, log)
+    else:
+        fig = _heatmap_figure(rows, x, y, metric, log)
+    return name_the_sweep(fig, rows, params)
+
+
+def name_the_sweep(fig: Figure, rows: list[dict], params: list[str]) -> Figure:
+    """``fig`` headed with what the sweep ran: its scenario and the parameters it varied."""
+    scenarios = sorted({str(r["scenario"]) for r in rows if r.get("scenario") is not None})
+    what = scenarios[0] if len(scenarios) == 1 else f"{len(scenarios)} scenarios"
+    varied = ", ".join(params) if params else "nothing"
+    fig.suptitle(textwrap.shorten(f"{what} — varied: {varied}", 110, placeholder=" ..."), fontsize=10)
+    return fig
 
 
 def summary(out_or_rows: Path | list[dict], metric: str = "mise", top: int = 5) -> str:
@@ -254,7 +265,36 @@ def _read(out: Path) -> list[dict]:
     path = find_table(out)
     if path is None:
         raise InputError("--out", f"no results table (runs.parquet or runs.csv) in {out}; run flexjoint sweep first")
-    return read_table(path)
+    rows = read_results(path)
+    _check_numeric_keys(path, rows, Path(out) / "sweep.json")
+    return rows
+
+
+def _check_numeric_keys(path: Path, rows: list[dict], sidecar: Path) -> None:
+    """A key the sweep varied over numbers (its ``sweep.json``: grid values, sample draws) holds a
+    number in every row (a number, or a number as the JSON text of a column that mixed numbers
+    and lists): a row holding anything else is not one flexjoint wrote."""
+    try:
+        record = json.loads(sidecar.read_text(encoding="utf-8"))
+    except (ValueError, OSError):
+        return
+    if not isinstance(record, dict):
+        return
+    grid, sample = record.get("grid") or {}, record.get("sample") or {}
+    numeric = [k for k, v in grid.items() if isinstance(v, list) and v and all(_is_number(x) for x in v)]
+    numeric += [k for k in sample if isinstance(k, str) and "*" not in k]
+    for i, row in enumerate(rows):
+        for key in numeric:
+            value = row.get(key)
+            if value is None or _is_number(value):
+                continue
+            try:
+                parsed = json.loads(value) if isinstance(value, str) else value
+            except ValueError:
+                parsed = value
+            if not (_is_number(parsed) or (isinstance(parsed, list) and all(_is_number(x) for x in parsed))):
+                raise InputError(str(path), f"row {i + 1} holds {key} = {value!r}, but the sweep drew numbers for "
+                                            f"{key}; the row is not one flexjoint wrote: delete it or move the table away")
 
 
 def _is_number(value) -> bool:

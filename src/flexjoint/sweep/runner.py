@@ -18,11 +18,12 @@ from pathlib import Path
 
 from ..errors import FlexjointError, InputError
 from ..io import write_text_atomic
+from ..api import warn_short_horizon
 from ..scenario import _apply, _read, load_scenario, parse_value, scenario_folder, validate_raw
 from .backends import dask as dask_backend
 from .backends import local as local_backend
 from .design import Design, Run, make_design, parse_grid, parse_sample
-from .store import FORMATS, find_table, flatten, read_table, table_path, write_table
+from .store import FORMATS, find_table, flatten, read_results, table_path, write_table
 
 EXIT_INTERRUPTED = 130
 EXIT_INCOMPLETE = 4
@@ -95,6 +96,7 @@ def plan(scenario: str, grid: list[str], sample: list[str], samples: int, seed: 
     """The raw base scenario (with ``overrides``), the folder its relative files are relative to
     (None for a built-in scenario), its name and the sweep's design."""
     base = load_scenario(scenario, overrides)
+    warn_short_horizon(base)
     raw, origin = _read(scenario)
     folder = scenario_folder(scenario, origin)
     raw.setdefault("name", Path(str(scenario)).stem)
@@ -106,12 +108,42 @@ def plan(scenario: str, grid: list[str], sample: list[str], samples: int, seed: 
         for v in values:
             _check(raw, folder, {key: v}, f"--grid {key}")
     _check(raw, folder, design.runs[0].overrides, "--sample" if sample else "--grid")
+    _check_steps(base.simulation, design)
     return raw, folder, base.name, design
+
+
+def _check_steps(simulation, design: Design) -> None:
+    """An explicit ``--grid`` value of ``simulation.t_final`` or ``simulation.dt`` with which every
+    run of the grid would exceed the step limit is bad input: no run could use it."""
+    from ..simulate import MAX_STEPS
+
+    keys = ("simulation.t_final", "simulation.dt")
+    if not any(k in design.grid for k in keys) or any(s.key in keys for s in design.samplers):
+        return
+    t_finals = design.grid.get("simulation.t_final", [simulation.t_final])
+    dts = design.grid.get("simulation.dt", [simulation.dt])
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in [*t_finals, *dts])
+    if not numbers:
+        return  # the schema refuses them, per run
+
+    def over(t_final, dt):
+        return t_final / dt > MAX_STEPS
+
+    for key, values, others in (("simulation.dt", dts, t_finals), ("simulation.t_final", t_finals, dts)):
+        if key not in design.grid:
+            continue
+        for v in values:
+            pairs = [(o, v) if key == "simulation.dt" else (v, o) for o in others]
+            if all(over(*p) for p in pairs):
+                t_final, dt = min(pairs, key=lambda p: p[0] / p[1])
+                raise InputError(f"--grid {key}", f"{v:g} makes every run of the grid {t_final / dt:.3g} RK4 steps or "
+                                                  f"more (t_final = {t_final:g} s, dt = {dt:g} s), above the limit "
+                                                  f"of {MAX_STEPS:.0e}; drop the value, raise dt or lower t_final")
 
 
 def _check(raw: dict, folder: Path | None, overrides: dict, where: str) -> None:
     try:
-        validate_raw(raw, overrides, folder)
+        validate_raw(raw, overrides, folder, parsed=True)
     except InputError as exc:
         problem = exc.problem if exc.field in overrides else str(exc)
         raise InputError(where, problem) from None
@@ -205,9 +237,10 @@ def _run(out, base, name, design, fmt, backend, scheduler, workers, chunk, threa
                          f"{existing.suffix[1:]}, or choose another --out")
     path = table_path(out, fmt)
     try:
-        rows = read_table(path) if existing is not None else []
+        rows = read_results(path) if existing is not None else []
     except InputError as exc:  # not a table we wrote: never overwrite it
         raise InputError("--out", f"{exc}") from None
+    _check_resumed(path, rows, design)
     done = {row["run_id"] for row in rows}
     todo = [run for run in design.runs if run.run_id not in done]
     _write_record(out, name, design, fmt, backend)
@@ -270,6 +303,31 @@ def _run(out, base, name, design, fmt, backend, scheduler, workers, chunk, threa
 def _ordered(rows: list[dict], design: Design) -> list[dict]:
     position = {run.run_id: i for i, run in enumerate(design.runs)}
     return sorted(rows, key=lambda row: position.get(row["run_id"], len(position)))
+
+
+def _same(cell, value) -> bool:
+    # a column that mixed numbers and lists holds every cell as JSON text (store._column)
+    if cell == value:
+        return True
+    try:
+        return isinstance(cell, str) and not isinstance(value, str) and json.loads(cell) == value
+    except ValueError:
+        return False
+
+
+def _check_resumed(path: Path, rows: list[dict], design: Design) -> None:
+    """Rows of this design's runs hold the values of those runs (else the table is not the one
+    this sweep wrote, and resuming would mix another sweep's rows into it)."""
+    runs = {run.run_id: run for run in design.runs}
+    for i, row in enumerate(rows):
+        run = runs.get(row["run_id"])
+        if run is None:
+            continue
+        for key in design.keys:
+            if key in row and not _same(row[key], _value(run.overrides[key])):
+                raise InputError("--out", f"{path}: row {i + 1} (run {run.run_id}) holds {key} = {row[key]!r}, but that run "
+                                            f"of this sweep has {_value(run.overrides[key])!r}; move the table away "
+                                            "or choose another --out")
 
 
 def _write_record(out: Path, name: str, design: Design, fmt: str, backend: str) -> None:

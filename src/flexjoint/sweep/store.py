@@ -21,6 +21,7 @@ import csv
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 from ..io import atomic_path
@@ -146,6 +147,47 @@ def read_table(path: Path) -> list[dict]:
         raise InputError(str(path), "is not a flexjoint results table (no run_id column); move it away or choose "
                                     "another folder")
     return rows
+
+
+def read_results(path: Path) -> list[dict]:
+    """:func:`read_table` of a sweep's results, refusing a row flexjoint never writes (a run_id that
+    is not 16 hex digits, an unknown status, a metric that is not a number): resuming or plotting
+    it would mix foreign data into the sweep."""
+    from ..errors import InputError
+
+    rows = read_table(path)
+    for i, row in enumerate(rows):
+        problem = _foreign(row)
+        if problem:
+            raise InputError(str(path), f"row {i + 1} is not one flexjoint wrote ({problem}); move the table away, "
+                                        "or delete the row to re-run it")
+    return rows
+
+
+#: Metrics (per joint as ``name.1``, ...) of a row: numbers, or empty where a run has none.
+METRIC_COLUMNS = ("mise", "rms_error", "max_abs_error", "max_abs_torque", "max_abs_voltage", "max_abs_current",
+                  "electrical_energy", "t_final", "wall_time")
+_STATUS = re.compile(r"ok|diverged at t=.*|failed \(.*|invalid \(.*", re.DOTALL)
+_RUN_ID = re.compile(r"[0-9a-f]{16}")
+
+
+def _foreign(row: dict) -> str:
+    """What makes ``row`` one flexjoint never writes ("" if nothing)."""
+    run_id = row.get("run_id")
+    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
+        return f"run_id {run_id!r} is not 16 hex digits"
+    status = row.get("status")
+    if not isinstance(status, str) or not _STATUS.fullmatch(status):
+        return f"status {status!r} is not ok, diverged at t=..., failed (...) or invalid (...)"
+    for name in INT_COLUMNS:
+        value = row.get(name)
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+            return f"{name} {value!r} is not a count"
+    for name, value in row.items():
+        if name.partition(".")[0] in METRIC_COLUMNS and value is not None and (
+                not isinstance(value, (int, float)) or isinstance(value, bool)):
+            return f"{name} {value!r} is not a number"
+    return ""
 
 
 def flatten(metrics: dict) -> dict:
