@@ -56,7 +56,7 @@ def _job(index: int, scenario: Scenario, warn: bool = True):
 
 
 def _rows_from_acc(accs: np.ndarray, ends: np.ndarray, n: int, dt: float, max_state: float) -> list[dict]:
-    from .fused import ACC_HEAD, ACC_T0, ACC_TPREV, ACC_TRAP
+    from .fused import ACC_HEAD, ACC_T0, ACC_TPREV, ACC_TRAP, ACC_U2
 
     rows = []
     for acc, (k_out, k, code, peak) in zip(accs, ends):
@@ -68,16 +68,25 @@ def _rows_from_acc(accs: np.ndarray, ends: np.ndarray, n: int, dt: float, max_st
             "rms_error": (np.sqrt(acc[h:h + n] / span) if ok else np.full(n, np.nan)).tolist(),
             "max_abs_error": acc[h + n:h + 2 * n].tolist(),
             "max_abs_torque": acc[h + 2 * n:h + 3 * n].tolist(),
+            "rms_torque": _rms(acc, ACC_U2, n, span, ok),
             "status": compiled_status(int(code), int(k), dt, float(peak), max_state),
             "t_final": float(acc[ACC_TPREV]),
         })
     return rows
 
 
+def _rms(acc: np.ndarray, block: int, n: int, span: float, ok: bool) -> list[float]:
+    """Per-joint RMS over the run of the trapezoid held in ``block`` of ``acc``."""
+    from .fused import ACC_HEAD
+
+    start = ACC_HEAD + block * n
+    return (np.sqrt(acc[start:start + n] / span) if ok else np.full(n, np.nan)).tolist()
+
+
 def _failed_row(n: int, status: str) -> dict:
     nan = [math.nan] * n
-    return {"mise": math.nan, "rms_error": nan, "max_abs_error": nan, "max_abs_torque": nan, "status": status,
-            "t_final": math.nan}
+    return {"mise": math.nan, "rms_error": nan, "max_abs_error": nan, "max_abs_torque": nan, "rms_torque": nan,
+            "status": status, "t_final": math.nan}
 
 
 def _run_chunk(scenarios: list[Scenario], start: int, warn: bool = True) -> list[dict]:
@@ -113,12 +122,15 @@ def _run_chunk(scenarios: list[Scenario], start: int, warn: bool = True) -> list
         n = jobs[0].plan.n
         for job, acc, row in zip(jobs, accs, _rows_from_acc(accs, ends, n, dt, max_state)):
             if electric:  # the input's running peak is the voltage's; the motor torque is km i
-                from .fused import ACC_HEAD
+                from .fused import ACC_HEAD, ACC_I2, ACC_T0, ACC_TPREV
 
                 h = ACC_HEAD
                 km = job.pf[layout.offset("plant.drive.km"):layout.offset("plant.drive.km") + n]
                 current = acc[h + 4 * n:h + 5 * n]
+                span = acc[ACC_TPREV] - acc[ACC_T0]
+                rms_i = np.asarray(_rms(acc, ACC_I2, n, span, span > 0))
                 row = {**row, "max_abs_voltage": row["max_abs_torque"], "max_abs_torque": (km * current).tolist(),
+                       "rms_voltage": row["rms_torque"], "rms_torque": (km * rms_i).tolist(),
                        "max_abs_current": current.tolist(), "electrical_energy": acc[h + 5 * n:h + 6 * n].tolist()}
             rows[job.index - start] = {**row, "loop": "compiled-batch", "wall_time": share}
     return rows  # type: ignore[return-value]

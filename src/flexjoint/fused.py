@@ -51,11 +51,16 @@ def _cur_out(s, u, pf, w):  # pragma: no cover - generated per structure
 
 
 #: Layout of the running metrics ``acc`` of :func:`_loop`: trapezoid of sum_j e_j^2, first
-#: sample time, previous sample time, previous sum_j e_j^2; then per joint the trapezoid of
-#: e_j^2, max |e_j|, max |u_j| (torque, or voltage), the previous e_j^2, and for an electric
-#: drive max |i_j|, the trapezoid of v_j i_j and the previous v_j i_j.
+#: sample time, previous sample time, previous sum_j e_j^2; then per joint (blocks of n) the
+#: trapezoid of e_j^2, max |e_j|, max |u_j| (torque, or voltage), the previous e_j^2, for an
+#: electric drive max |i_j|, the trapezoid of v_j i_j and the previous v_j i_j, then the
+#: trapezoid of u_j^2 and the previous u_j^2, and for an electric drive the trapezoid of i_j^2 and
+#: the previous i_j^2.
 ACC_TRAP, ACC_T0, ACC_TPREV, ACC_E2PREV, ACC_HEAD = 0, 1, 2, 3, 4
-ACC_PER_JOINT = 7
+ACC_PER_JOINT = 11
+#: The per-joint blocks of ``acc`` (offsets from ACC_HEAD, in units of n).
+ACC_E2, ACC_MAX_E, ACC_MAX_U, ACC_E2_PREV, ACC_MAX_I, ACC_VI, ACC_VI_PREV, ACC_U2, ACC_U2_PREV, ACC_I2, \
+    ACC_I2_PREV = range(ACC_PER_JOINT)
 
 
 def acc_size(n: int) -> int:
@@ -92,6 +97,9 @@ def _record(k, t, s, u, keep, pf, w, ts, ss, us, qr, dqr, acc):
         acc[h + 3 * n + j] = e * e
         acc[h + n + j] = max(acc[h + n + j], abs(e))
         acc[h + 2 * n + j] = max(acc[h + 2 * n + j], abs(u[j]))
+        if k > 0:
+            acc[h + 7 * n + j] += 0.5 * (acc[h + 8 * n + j] + u[j] * u[j]) * dt
+        acc[h + 8 * n + j] = u[j] * u[j]
     if ELECTRIC:
         _cur_out(s, u, pf, w)
         for j in range(n):
@@ -100,7 +108,9 @@ def _record(k, t, s, u, keep, pf, w, ts, ss, us, qr, dqr, acc):
             acc[h + 4 * n + j] = max(acc[h + 4 * n + j], abs(i))
             if k > 0:
                 acc[h + 5 * n + j] += 0.5 * (acc[h + 6 * n + j] + power) * dt
+                acc[h + 9 * n + j] += 0.5 * (acc[h + 10 * n + j] + i * i) * dt
             acc[h + 6 * n + j] = power
+            acc[h + 10 * n + j] = i * i
     if k == 0:
         acc[ACC_T0] = t
     else:

@@ -22,23 +22,26 @@ def rms(t: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 def summary(result) -> dict:
-    """The metrics of ``flexjoint run``'s metrics.json: mise, rms_error, max_abs_error and
-    max_abs_torque (per joint, SI units), status and the final simulated time; for an electric
-    drive also max_abs_voltage, max_abs_current and electrical_energy (per joint), with
-    max_abs_torque the motor torque km i."""
+    """The metrics of ``flexjoint run``'s metrics.json: mise, rms_error, max_abs_error,
+    max_abs_torque and rms_torque (per joint, SI units), status and the final simulated time; for
+    an electric drive also max_abs_voltage, rms_voltage, max_abs_current and electrical_energy (per
+    joint), with the torques those of the motor, km i."""
     e = result.e
     out = {
         "mise": mise(result.t, e),
         "rms_error": rms(result.t, e).tolist(),
         "max_abs_error": np.abs(e).max(axis=0).tolist(),
         "max_abs_torque": np.abs(result.tau).max(axis=0).tolist(),
+        "rms_torque": rms(result.t, result.tau).tolist(),
         "status": result.status,
         "t_final": float(result.t[-1]),
     }
     if result.electric:  # tau holds the voltages; the motor torque is km i
         i = result.current
         out["max_abs_torque"] = np.abs(result.motor_torque).max(axis=0).tolist()
+        out["rms_torque"] = rms(result.t, result.motor_torque).tolist()
         out["max_abs_voltage"] = np.abs(result.voltage).max(axis=0).tolist()
+        out["rms_voltage"] = rms(result.t, result.voltage).tolist()
         out["max_abs_current"] = np.abs(i).max(axis=0).tolist()
         out["electrical_energy"] = electrical_energy(result.t, result.voltage, i).tolist()
     return out

@@ -172,13 +172,17 @@ def record(reference_lines: list[str], lay: Layout, current_lines: list[str] | N
         out += [f"    e = r0_{j} - S[{j * LANES} + l]", "    e2 += e * e",
                 "    if k > 0:", f"        acc[h + {j}] += 0.5 * (acc[h + {3 * n + j}] + e * e) * dt",
                 f"    acc[h + {3 * n + j}] = e * e", f"    acc[h + {n + j}] = max(acc[h + {n + j}], abs(e))",
-                f"    acc[h + {2 * n + j}] = max(acc[h + {2 * n + j}], abs(U[{j * LANES} + l]))"]
+                f"    acc[h + {2 * n + j}] = max(acc[h + {2 * n + j}], abs(U[{j * LANES} + l]))",
+                f"    u = U[{j * LANES} + l]", "    if k > 0:",
+                f"        acc[h + {7 * n + j}] += 0.5 * (acc[h + {8 * n + j}] + u * u) * dt",
+                f"    acc[h + {8 * n + j}] = u * u"]
     if current_lines is not None:
         for j in range(n):
             out += [f"    power = U[{j * LANES} + l] * c0_{j}",
                     f"    acc[h + {4 * n + j}] = max(acc[h + {4 * n + j}], abs(c0_{j}))",
                     "    if k > 0:", f"        acc[h + {5 * n + j}] += 0.5 * (acc[h + {6 * n + j}] + power) * dt",
-                    f"    acc[h + {6 * n + j}] = power"]
+                    f"        acc[h + {9 * n + j}] += 0.5 * (acc[h + {10 * n + j}] + c0_{j} * c0_{j}) * dt",
+                    f"    acc[h + {6 * n + j}] = power", f"    acc[h + {10 * n + j}] = c0_{j} * c0_{j}"]
     out += ["    if k == 0:", f"        acc[{ACC_T0}] = t", "    else:",
             f"        acc[{ACC_TRAP}] += 0.5 * (acc[{ACC_E2PREV}] + e2) * dt",
             f"    acc[{ACC_E2PREV}] = e2", f"    acc[{ACC_TPREV}] = t", "    return 0", "", ""]
