@@ -27,7 +27,7 @@ def _assert_row_matches(row: dict, ref: dict) -> None:
     assert row["status"] == ref["status"]
     assert row["t_final"] == pytest.approx(ref["t_final"], rel=1e-12)
     assert row["mise"] == pytest.approx(ref["mise"], rel=1e-9)
-    for key in ("rms_error", "max_abs_error", "max_abs_torque", "rms_torque"):
+    for key in ("rms_error", "max_abs_error", "max_abs_torque", "rms_torque", "max_abs_joint_torque"):
         np.testing.assert_allclose(row[key], ref[key], rtol=1e-9, err_msg=key)
 
 
@@ -81,5 +81,5 @@ def test_batch_rows_equal_the_run_alone_to_rounding():
             alone = summary(simulate(sc))
             assert row["status"] == alone["status"] == "ok"
             assert row["mise"] == pytest.approx(alone["mise"], rel=1e-12, abs=0)
-            for key in ("rms_error", "max_abs_error", "max_abs_torque", "rms_torque"):
+            for key in ("rms_error", "max_abs_error", "max_abs_torque", "rms_torque", "max_abs_joint_torque"):
                 np.testing.assert_allclose(row[key], alone[key], rtol=1e-12, atol=0, err_msg=key)

@@ -103,7 +103,8 @@ def test_batch_lanes_match_single_runs():
         alone = simulate(sc)
         assert alone.meta["code"] == "specialised"
         assert row["mise"] == pytest.approx(alone.metrics["mise"], rel=1e-9)
-        for key in ("max_abs_voltage", "max_abs_current", "electrical_energy", "max_abs_torque", "rms_torque", "rms_voltage"):
+        for key in ("max_abs_voltage", "max_abs_current", "electrical_energy", "max_abs_torque", "rms_torque", "rms_voltage",
+                    "max_abs_joint_torque"):
             np.testing.assert_allclose(row[key], alone.metrics[key], rtol=1e-9, err_msg=key)
 
 

@@ -56,7 +56,7 @@ def _job(index: int, scenario: Scenario, warn: bool = True):
 
 
 def _rows_from_acc(accs: np.ndarray, ends: np.ndarray, n: int, dt: float, max_state: float) -> list[dict]:
-    from .fused import ACC_HEAD, ACC_T0, ACC_TPREV, ACC_TRAP, ACC_U2
+    from .fused import ACC_HEAD, ACC_MAX_JOINT, ACC_T0, ACC_TPREV, ACC_TRAP, ACC_U2
 
     rows = []
     for acc, (k_out, k, code, peak) in zip(accs, ends):
@@ -69,6 +69,7 @@ def _rows_from_acc(accs: np.ndarray, ends: np.ndarray, n: int, dt: float, max_st
             "max_abs_error": acc[h + n:h + 2 * n].tolist(),
             "max_abs_torque": acc[h + 2 * n:h + 3 * n].tolist(),
             "rms_torque": _rms(acc, ACC_U2, n, span, ok),
+            "max_abs_joint_torque": acc[h + ACC_MAX_JOINT * n:h + (ACC_MAX_JOINT + 1) * n].tolist(),
             "status": compiled_status(int(code), int(k), dt, float(peak), max_state),
             "t_final": float(acc[ACC_TPREV]),
         })
@@ -86,6 +87,7 @@ def _rms(acc: np.ndarray, block: int, n: int, span: float, ok: bool) -> list[flo
 def _failed_row(n: int, status: str) -> dict:
     nan = [math.nan] * n
     return {"mise": math.nan, "rms_error": nan, "max_abs_error": nan, "max_abs_torque": nan, "rms_torque": nan,
+            "max_abs_joint_torque": nan,
             "status": status, "t_final": math.nan}
 
 

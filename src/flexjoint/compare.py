@@ -141,12 +141,10 @@ def execute(run: Run) -> dict:
     m = result.metrics
     step = max(1, result.t.size // TRACE_POINTS)
     arm = scenario._built[0]
-    n = arm.n
-    spring = arm.drive.K * (arm.drive.r * result.x[:, 2 * n:3 * n] - result.x[:, :n])  # link-side torque, eq. (4)
     return {
         "controller": run.controller, "condition": run.condition, "mise": m["mise"],
         "max_abs_error": m["max_abs_error"], "max_abs_torque": m["max_abs_torque"],
-        "max_abs_joint_torque": np.abs(spring).max(axis=0).tolist(), "effort": arm.rigid.limits.effort.tolist(),
+        "max_abs_joint_torque": m["max_abs_joint_torque"], "effort": arm.rigid.limits.effort.tolist(),
         "status": result.status,
         "wall_time": result.meta["wall_time"], "t": result.t[::step],
         "e_norm": np.linalg.norm(result.e, axis=1)[::step], "tau_norm": np.abs(result.motor_torque).max(axis=1)[::step],

@@ -29,7 +29,7 @@ from numba.extending import intrinsic
 #: Set in each generated module (the templates below read them): joints, the plant's share of
 #: the state (4n, or 5n with motor currents), workspace size, offset of the recorder's reference
 #: output in the workspace.
-N = NX = WSIZE = W_REF = W_CUR = 0
+N = NX = WSIZE = W_REF = W_CUR = W_SPRING = 0
 ELECTRIC = False
 
 
@@ -50,17 +50,22 @@ def _cur_out(s, u, pf, w):  # pragma: no cover - generated per structure
     raise NotImplementedError("generated per structure by flexjoint.specialised")
 
 
+def _spring_out(s, pf, w):  # pragma: no cover - generated per structure
+    """The link-side joint torques K (r theta - q) at state s into w[W_SPRING:W_SPRING + n]."""
+    raise NotImplementedError("generated per structure by flexjoint.specialised")
+
+
 #: Layout of the running metrics ``acc`` of :func:`_loop`: trapezoid of sum_j e_j^2, first
 #: sample time, previous sample time, previous sum_j e_j^2; then per joint (blocks of n) the
 #: trapezoid of e_j^2, max |e_j|, max |u_j| (torque, or voltage), the previous e_j^2, for an
 #: electric drive max |i_j|, the trapezoid of v_j i_j and the previous v_j i_j, then the
 #: trapezoid of u_j^2 and the previous u_j^2, and for an electric drive the trapezoid of i_j^2 and
-#: the previous i_j^2.
+#: the previous i_j^2, and last max |K_j (r_j theta_j - q_j)| (the link-side joint torque).
 ACC_TRAP, ACC_T0, ACC_TPREV, ACC_E2PREV, ACC_HEAD = 0, 1, 2, 3, 4
-ACC_PER_JOINT = 11
+ACC_PER_JOINT = 12
 #: The per-joint blocks of ``acc`` (offsets from ACC_HEAD, in units of n).
 ACC_E2, ACC_MAX_E, ACC_MAX_U, ACC_E2_PREV, ACC_MAX_I, ACC_VI, ACC_VI_PREV, ACC_U2, ACC_U2_PREV, ACC_I2, \
-    ACC_I2_PREV = range(ACC_PER_JOINT)
+    ACC_I2_PREV, ACC_MAX_JOINT = range(ACC_PER_JOINT)
 
 
 def acc_size(n: int) -> int:
@@ -89,7 +94,9 @@ def _record(k, t, s, u, keep, pf, w, ts, ss, us, qr, dqr, acc):
     h = ACC_HEAD
     e2 = 0.0
     dt = t - acc[ACC_TPREV]
+    _spring_out(s, pf, w)
     for j in range(n):
+        acc[h + 11 * n + j] = max(acc[h + 11 * n + j], abs(w[W_SPRING + j]))
         e = w[ro + j] - s[j]
         e2 += e * e
         if k > 0:

@@ -23,7 +23,8 @@ def rms(t: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 def summary(result) -> dict:
     """The metrics of ``flexjoint run``'s metrics.json: mise, rms_error, max_abs_error,
-    max_abs_torque and rms_torque (per joint, SI units), status and the final simulated time; for
+    max_abs_torque, rms_torque and max_abs_joint_torque (the link-side K (r theta - q); per joint,
+    SI units), status and the final simulated time; for
     an electric drive also max_abs_voltage, rms_voltage, max_abs_current and electrical_energy (per
     joint), with the torques those of the motor, km i."""
     e = result.e
@@ -33,6 +34,7 @@ def summary(result) -> dict:
         "max_abs_error": np.abs(e).max(axis=0).tolist(),
         "max_abs_torque": np.abs(result.tau).max(axis=0).tolist(),
         "rms_torque": rms(result.t, result.tau).tolist(),
+        "max_abs_joint_torque": np.abs(result.joint_torque).max(axis=0).tolist(),
         "status": result.status,
         "t_final": float(result.t[-1]),
     }

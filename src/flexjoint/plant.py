@@ -104,6 +104,12 @@ def current_law(i, v, dtheta, circuit):
     return i if i is not None else (v - circuit.kb * dtheta) / circuit.R
 
 
+def spring_law(theta, q, plant):
+    """The link-side joint torque K (r theta - q) of eq. (4) (traced; shared by the plant and the
+    recorder's metrics)."""
+    return plant.K * (plant.r * theta - q)
+
+
 def plant_law(x, u, phi, plant):
     """Eq. (4)-(5) for the compiled loops, on the state views ``x`` (q, dq, theta, dtheta, and the
     currents i of an inductive drive), the input u (motor torque, or voltage for an electric
@@ -111,7 +117,7 @@ def plant_law(x, u, phi, plant):
     the arm's traced model (:class:`flexjoint.specialised.context.TracedModel`); returns
     (q', q'', theta', theta''[, i']). :func:`flexible_dynamics` is the NumPy reference."""
     mass, bias = plant.mass_bias(x.q, x.dq)
-    spring = plant.K * (plant.r * x.theta - x.q)
+    spring = spring_law(x.theta, x.q, plant)
     ddq = plant.solve(mass, spring - bias - phi)
     if plant.electric is None:
         return x.dq, ddq, x.dtheta, (u - plant.B * x.dtheta - plant.r * spring) / plant.J

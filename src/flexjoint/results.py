@@ -97,6 +97,15 @@ class SimulationResult:
         return np.asarray(self.meta["circuit"]["km"]) * self.current
 
     @property
+    def joint_torque(self) -> np.ndarray:
+        """Link-side joint torques K (r theta - q), N m (eq. (4); what a robot file's effort limits
+        bound)."""
+        if self.arm is None:
+            return np.full_like(self.q, np.nan)
+        d = self.arm.drive
+        return d.K * (d.r * self.theta - self.q)
+
+    @property
     def e(self) -> np.ndarray:
         """Tracking error e = q_ref - q (the paper's sign)."""
         return self.q_ref - self.q

@@ -333,6 +333,13 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
                                   traced_array([f"s[{3 * n + i}]" for i in range(n)]), plant_model.electric)
             for i in range(n):
                 tr.assign(f"c0_{i}", current[i])
+        tr.section("spring_out")  # the link-side joint torques for the recorder
+        from ..plant import spring_law
+
+        spring = spring_law(traced_array([f"s[{2 * n + i}]" for i in range(n)]),
+                            traced_array([f"s[{i}]" for i in range(n)]), plant_model)
+        for i in range(n):
+            tr.assign(f"k0_{i}", spring[i])
     return {**tr.sections, "setup": tr.setup, "extended": tr.end, "size": layout.size, "n": n, "nx": p.plant_size,
-            "m": p.state_size, "wsize": ws.size, "w_ref": ws.ref_out, "w_cur": ws.cur_out,
+            "m": p.state_size, "wsize": ws.size, "w_ref": ws.ref_out, "w_cur": ws.cur_out, "w_spring": ws.spring_out,
             "electric": plant_model.electric is not None, "general": variant != "specialised"}

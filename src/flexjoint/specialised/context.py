@@ -66,7 +66,8 @@ def _names(tracer: Tracer, values) -> tuple[str, ...]:
 
 class Workspace:
     """Offsets of the general code's float workspace ``w``: the kernel's scratch first, then the
-    recorder's reference output and motor currents, then one slot per dynamics call."""
+    recorder's reference output, motor currents and joint torques, then one slot per dynamics
+    call."""
 
     def __init__(self, n: int):
         from ..kernels import workspace_size
@@ -76,6 +77,7 @@ class Workspace:
         self.size = int(workspace_size(n))
         self.ref_out = self.take(2 * n)
         self.cur_out = self.take(n)
+        self.spring_out = self.take(n)
 
     def take(self, count: int) -> int:
         offset = self.size

@@ -156,16 +156,20 @@ def function(name: str, lines: list[str], lay: Layout) -> list[str]:
     return out + ["    return 0", "", ""]
 
 
-def record(reference_lines: list[str], lay: Layout, current_lines: list[str] | None = None) -> list[str]:
+def record(reference_lines: list[str], lay: Layout, spring_lines: list[str],
+           current_lines: list[str] | None = None) -> list[str]:
     """``_record_lanes(k_out, t, S, U, G, ACC, lane)``: :func:`flexjoint.fused._record` (metrics
-    only) for one lane; ``current_lines`` (an electric drive's ``c0_{j}``, the applied voltage
-    as ``uu{j}``) add its current and energy metrics."""
+    only) for one lane; ``spring_lines`` give the joint torques ``k0_{j}`` and ``current_lines``
+    (an electric drive's ``c0_{j}``, the applied voltage as ``uu{j}``) add its current and energy
+    metrics. Both read the recorded state S (the workspace holds a stage's state at a runaway's
+    last sample)."""
     n = lay.n
     out = ['@njit(cache=True, error_model="numpy")', "def _record_lanes(k, t, S, U, G, acc, l):"]
     out += ["    " + (f"{ln.split(' = ', 1)[0]} = {_lane(ln.split(' = ', 1)[1], lay)}") for ln in reference_lines]
-    for ln in current_lines or ():
+    for ln in [*spring_lines, *(current_lines or ())]:
         target, expr = ln.split(" = ", 1)
         expr = re.sub(r"\buu(\d+)\b", lambda m: f"U[{int(m.group(1)) * LANES} + l]", expr)
+        expr = re.sub(r"\bs\[(\d+)\]", lambda m: f"S[{int(m.group(1)) * LANES} + l]", expr)
         out.append(f"    {target} = {_lane(expr, lay)}")
     out += [f"    h = {ACC_HEAD}", "    e2 = 0.0", f"    dt = t - acc[{ACC_TPREV}]"]
     for j in range(n):
@@ -175,7 +179,8 @@ def record(reference_lines: list[str], lay: Layout, current_lines: list[str] | N
                 f"    acc[h + {2 * n + j}] = max(acc[h + {2 * n + j}], abs(U[{j * LANES} + l]))",
                 f"    u = U[{j * LANES} + l]", "    if k > 0:",
                 f"        acc[h + {7 * n + j}] += 0.5 * (acc[h + {8 * n + j}] + u * u) * dt",
-                f"    acc[h + {8 * n + j}] = u * u"]
+                f"    acc[h + {8 * n + j}] = u * u",
+                f"    acc[h + {11 * n + j}] = max(acc[h + {11 * n + j}], abs(k0_{j}))"]
     if current_lines is not None:
         for j in range(n):
             out += [f"    power = U[{j * LANES} + l] * c0_{j}",

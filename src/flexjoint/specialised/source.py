@@ -53,6 +53,7 @@ def source(st: dict, description: str, stamp: str) -> str:
         f"WSIZE = {st['wsize']}",
         f"W_REF = {st['w_ref']}",
         f"W_CUR = {st['w_cur']}",
+        f"W_SPRING = {st['w_spring']}",
         f"ELECTRIC = {st['electric']}",
         f"CODE = {'general' if general else 'specialised'!r}",
         "",
@@ -89,13 +90,20 @@ def source(st: dict, description: str, stamp: str) -> str:
         "    return 0",
         "",
         "",
+        '@njit(cache=True, error_model="numpy")',
+        "def _spring_out(s, pf, w):",
+        *_indent(st["spring_out"]),
+        *_indent([f"w[{st['w_spring'] + i}] = k0_{i}" for i in range(n)]),
+        "    return 0",
+        "",
+        "",
     ]
     body = head + _templates()
     if not general:
         lay = Layout(st["extended"], st["m"], n, st["nx"])
         body += function("_rhs_lanes", st["state"] + st["ctrl"] + st["out"] + st["plant"], lay)
         body += function("_rhs_lanes_given", st["state"] + st["given"] + st["out"] + st["plant"], lay)
-        body += record(st["ref_lane"], lay, st["cur_out"] if st["electric"] else None)
+        body += record(st["ref_lane"], lay, st["spring_out"], st["cur_out"] if st["electric"] else None)
         body += driver(lay)
     tail = ["", "", "def extend(pfs):",
             '    """Parameter sets (..., SIZE) with their hoisted values appended: (..., EXTENDED)."""',

@@ -165,7 +165,8 @@ def read_results(path: Path) -> list[dict]:
 
 
 #: Metrics (per joint as ``name.1``, ...) of a row: numbers, or empty where a run has none.
-METRIC_COLUMNS = ("mise", "rms_error", "max_abs_error", "max_abs_torque", "rms_torque", "max_abs_voltage",
+METRIC_COLUMNS = ("mise", "rms_error", "max_abs_error", "max_abs_torque", "rms_torque", "max_abs_joint_torque",
+                  "max_abs_voltage",
                   "rms_voltage", "max_abs_current", "electrical_energy", "t_final", "wall_time")
 _STATUS = re.compile(r"ok|diverged at t=.*|failed \(.*|invalid \(.*", re.DOTALL)
 _RUN_ID = re.compile(r"[0-9a-f]{16}")
