@@ -29,12 +29,12 @@ __all__ = [
     "load_scenario", "list_scenarios", "Scenario", "SimulationResult", "RK4", "Adaptive", "Link",
     "RigidArm", "Drive", "FlexibleArm", "Cubic", "Quintic", "Septic",
     "Sinusoid", "make_reference", "FlexjointError", "InputError", "build", "Joint", "modified_dh", "load_urdf",
-    "linearize",
+    "linearize", "tune",
 ]
 
 #: Public name -> the submodule (relative) it comes from; names absent here are submodules.
 _ORIGIN = {
-    "simulate": ".api",
+    "simulate": ".api", "tune": ".tune",
     "build": ".build",
     "FlexjointError": ".errors", "InputError": ".errors",
     "Drive": ".model", "FlexibleArm": ".model", "Link": ".model", "RigidArm": ".model", "Joint": ".model",
@@ -45,10 +45,10 @@ _ORIGIN = {
     "Scenario": ".scenario", "list_scenarios": ".scenario", "load_scenario": ".scenario",
     "RK4": ".simulate", "Adaptive": ".simulate", "simulate_closed_loop": ".simulate",
 }
-#: Public functions named like a submodule: ``flexjoint.simulate`` is :func:`flexjoint.api.simulate`
-#: and ``flexjoint.build`` is :func:`flexjoint.build.build`, whether or not the submodules
+#: Public functions named like a submodule: ``flexjoint.simulate`` is :func:`flexjoint.api.simulate`,
+#: ``flexjoint.build`` is :func:`flexjoint.build.build` and ``flexjoint.tune`` :func:`flexjoint.tune.tune`, whether or not the submodules
 #: ``flexjoint.simulate`` / ``flexjoint.build`` have been imported (as with the eager imports of old).
-_SHADOWED = frozenset({"simulate", "build"})
+_SHADOWED = frozenset({"simulate", "build", "tune"})
 
 
 def __getattr__(name: str):

@@ -394,3 +394,12 @@ def sweep_summary_cmd(out, metrics, by) -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     main()
+
+
+def _register() -> None:
+    from .tune_cli import tune_cmd
+
+    main.add_command(tune_cmd)
+
+
+_register()

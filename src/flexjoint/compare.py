@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 from .errors import InputError
 from .io import atomic_path
-from .matrices import conditions, controllers
+from .matrices import condition_overrides, conditions, controller_table, controllers, fits
 
 # NumPy, the scenario loader and the process pool are imported where they are used: the CLI
 # imports this module for ``flexjoint compare --help`` (the tables below), which should stay quick.
@@ -68,12 +68,7 @@ def plan(scenario: str, controller_names: list[str], condition_names: list[str],
     runs = []
     for cond in condition_names:
         for ctrl in controller_names:
-            table = {k: v for k, v in ctrl_table[ctrl].items() if k not in ("description", "drive")}
-            table.update(own.get(ctrl, {}))
-            if electric:
-                table["kind"] = on_electric_drive(table["kind"])
-            items = (("controller", table),) + tuple(cond_table[cond].get("set", {}).items())
-            items += tuple(_scaled(base, cond_table[cond].get("scale", {})).items())
+            items = (("controller", controller_table(base, ctrl)),) + tuple(condition_overrides(base, cond).items())
             items += tuple((overrides or {}).items())
             run = Run(scenario, ctrl, cond, items)
             try:
@@ -84,36 +79,9 @@ def plan(scenario: str, controller_names: list[str], condition_names: list[str],
     return runs
 
 
-def on_electric_drive(kind: str) -> str:
-    """The kind that runs a named controller on an electric drive: a torque law under the PI
-    current loop (``+current``), a voltage law as it is."""
-    from .control.registry import parts
-
-    classes = parts(kind)
-    if any(getattr(c, "output", "torque") == "voltage" for c in classes):
-        return kind
-    return f"{kind}+current"
-
-
 def applicable(table: dict, electric: bool) -> list[str]:
     """The entries of a named table that run on a drive of this kind (``all``)."""
-    return [k for k, v in table.items() if v.get("drive") in (None, "electric" if electric else "torque")]
-
-
-def _scaled(scenario, factors: dict) -> dict:
-    """Overrides that multiply the scenario's resolved values (a condition's ``scale`` table)."""
-    import numpy as np
-
-    data = scenario.model_dump()
-    out = {}
-    for key, factor in factors.items():
-        node = data
-        for part in key.split("."):
-            node = node.get(part) if isinstance(node, dict) else None
-        if node is None:
-            raise InputError(key, f"a condition scales it, but {scenario.name} does not set it")
-        out[key] = (np.asarray(node, dtype=float) * float(factor)).tolist()
-    return out
+    return [k for k, v in table.items() if fits(v, electric)]
 
 
 def _load(run: Run):

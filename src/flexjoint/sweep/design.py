@@ -238,6 +238,16 @@ def _matches(node: Any, parts: list[str], prefix: list[str]) -> list[str]:
     return _matches(child, rest, prefix + [head]) if child is not None else []
 
 
+def make_draws(resolved: dict, samplers: list[Sampler], samples: int, seed: int) -> list[dict]:
+    """``samples`` seeded draws of the (expanded) ``samplers``: draw ``i`` depends only on
+    ``(seed, i)``, relative draws scale the values of ``resolved``."""
+    draws = []
+    for i in range(samples):
+        rng = np.random.default_rng([seed, i])
+        draws.append({s.key: s.draw(rng, lookup(resolved, s.key)) for s in samplers})
+    return draws
+
+
 def make_design(resolved: dict, grid: list[tuple[str, list]], samplers: list[Sampler], samples: int,
                 seed: int) -> Design:
     """Every run: the grid's full factorial, each point with ``samples`` seeded draws.
@@ -264,10 +274,7 @@ def make_design(resolved: dict, grid: list[tuple[str, list]], samplers: list[Sam
     if total > MAX_RUNS:
         raise InputError("--grid" if grid else "--samples", f"the design has {total:.3g} runs, above the limit of "
                                                             f"{MAX_RUNS:.0e} for one sweep; split it into several")
-    draws = []
-    for i in range(samples if samplers else 1):
-        rng = np.random.default_rng([seed, i])
-        draws.append({s.key: s.draw(rng, lookup(resolved, s.key)) for s in samplers})
+    draws = make_draws(resolved, samplers, samples if samplers else 1, seed)
     runs, seen = [], set()
     for point in itertools.product(*[values for _, values in grid]):
         fixed = dict(zip([k for k, _ in grid], point))

@@ -8,17 +8,15 @@ holds every run that finished. Re-running the same command reads it and skips th
 from __future__ import annotations
 
 import json
-import signal
 import sys
-import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FlexjointError, InputError
 from ..io import write_text_atomic
 from ..api import warn_short_horizon
+from ..guard import only_one, stop_on_sigint
 from ..scenario import _apply, _read, load_scenario, parse_value, scenario_folder, validate_raw
 from .backends import dask as dask_backend
 from .backends import local as local_backend
@@ -68,27 +66,6 @@ def row_for(scenario: str, design: Design, run: Run, metrics: dict) -> dict:
     row.update({"seed": run.seed, "sample": run.sample})
     row.update(flatten(metrics))
     return row
-
-
-@contextmanager
-def _sigint(raise_now: bool):
-    """Ctrl-C sets ``stop``; with ``raise_now`` (a backend that waits in Python) it also raises."""
-    stop = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-
-    def handler(signum, frame):
-        if stop.is_set() or raise_now:
-            stop.set()
-            raise KeyboardInterrupt
-        stop.set()
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield stop
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def plan(scenario: str, grid: list[str], sample: list[str], samples: int, seed: int,
@@ -196,38 +173,9 @@ def run_sweep(scenario: str, out: Path, grid: list[str] = (), sample: list[str] 
     raw, folder, name, design = plan(scenario, list(grid), list(sample), samples, seed, overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with _only_sweep_in(out):
+    with only_one(out, ".sweep.lock", "flexjoint sweep"):
         return _run(out, (raw, folder), name, design, fmt, backend, scheduler, workers, chunk, threads, quiet,
                     flush_seconds, t0)
-
-
-@contextmanager
-def _only_sweep_in(out: Path):
-    """Hold ``out/.sweep.lock`` for the sweep: a second sweep into the same folder is refused
-    (exit 2, naming the process that holds it) instead of writing over the first one's rows."""
-    import os
-
-    try:
-        import fcntl
-    except ImportError:  # no flock (Windows): unguarded, as before
-        yield
-        return
-    lock = open(out / ".sweep.lock", "a+")
-    try:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            lock.seek(0)
-            holder = lock.read().strip() or "another process"
-            raise InputError("--out", f"another flexjoint sweep ({holder}) is writing into {out}; wait for it to end, "
-                                      "or choose another --out") from None
-        lock.seek(0)
-        lock.truncate()
-        lock.write(f"pid {os.getpid()}")
-        lock.flush()
-        yield
-    finally:
-        lock.close()
 
 
 def _run(out, base, name, design, fmt, backend, scheduler, workers, chunk, threads, quiet, flush_seconds, t0):
@@ -259,7 +207,7 @@ def _run(out, base, name, design, fmt, backend, scheduler, workers, chunk, threa
     new: list[dict] = []
     last_flush, interval = time.perf_counter(), flush_seconds
     stopped: SweepStopped | None = None
-    with _sigint(raise_now=backend != "local") as stop:
+    with stop_on_sigint(raise_now=backend != "local") as stop:
         try:
             for finished in source:
                 new += [row_for(name, design, run, metrics) for run, metrics in finished]
