@@ -241,7 +241,26 @@ def _call(law, *args):
         raise TraceError(f"{type(exc).__name__}: {exc}", where, construct) from None
 
 
-def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
+class _RefInputs:
+    """The reference as inputs ``ref_in[k * n + i]`` (order k, joint i) instead of its law; the
+    orders a law reads are recorded in ``used``."""
+
+    def __init__(self, n: int):
+        self._n, self.used = n, set()
+
+    def order(self, k: int):
+        self.used.add(k)
+        return traced_array([f"ref_in[{k * self._n + i}]" for i in range(self._n)])
+
+    q = property(lambda self: self.order(0))
+    dq = property(lambda self: self.order(1))
+    ddq = property(lambda self: self.order(2))
+    d3q = property(lambda self: self.order(3))
+    d4q = property(lambda self: self.order(4))
+
+
+def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=None,
+               reference_inputs: bool = False, disturbance_inputs: bool = False) -> dict:
     """The right-hand side of plan ``p`` in sections of statement lines, for ``variant``
     ``"general"`` (kernel calls) or ``"specialised"`` (closed-form dynamics):
 
@@ -250,11 +269,19 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
     ``plant`` (the state derivative), ``ref_out`` (q_ref, q_ref' for the recorder) and
     ``ref_lane`` (q_ref as ``r0_{i}``, for the lanes' recorder); plus ``setup`` (hoisted
     parameter values) and the sizes.
+
+    For other printers (:mod:`flexjoint.export`): ``dynamics(tracer, n)`` makes the dynamics
+    provider instead of the variant's; with ``reference_inputs`` the laws read the reference
+    from ``ref_in[k * n + i]`` (order k, joint i), and a section ``ref_in`` computes those
+    values (the orders read, at least q_ref and q_ref'; ``ref_orders`` their count); with
+    ``disturbance_inputs`` the plant adds ``phi_in[i]`` to the link-side disturbance.
     """
     n, layout = p.n, p.layout
     tr = Tracer(layout.size)
     ws = Workspace(n)
-    if variant == "specialised":
+    if dynamics is not None:
+        provider = dynamics(tr, n)
+    elif variant == "specialised":
         offsets = [layout.offset(a) for a in p.arms]
         provider = ClosedFormDynamics(tr, n, dict(zip(offsets, p.patterns(pf))))
     else:
@@ -278,7 +305,7 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
         if p.noisy:
             noise = [traced_array([f"noise[row, {k * n + i}]" for i in range(n)]) for k in range(4)]
             y = Measurement(*(measurement_law(a, b) for a, b in zip(x[:4], noise)), x.i)  # currents exact
-        ref = _Ref(p.reference.law, t, _namespace(layout, "reference."), n)
+        ref = _RefInputs(n) if reference_inputs else _Ref(p.reference.law, t, _namespace(layout, "reference."), n)
         u = np.zeros(n, dtype=object).view(Traced)
         for j, (cp, model) in enumerate(zip(p.parts, p.part_models)):
             m = None if model is None else _model(layout, n, model[0], model[1], provider)
@@ -310,6 +337,8 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
         if p.disturbance is not None:
             phi = np.broadcast_to(np.asarray(_call(p.disturbance[0], t, _namespace(layout, "disturbance.")),
                                              dtype=object), (n,))
+        if disturbance_inputs:
+            phi = phi + traced_array([f"phi_in[{i}]" for i in range(n)])
         derivs = plant_law(x, traced_array([f"u{i}" for i in range(n)]), phi, plant_model)
         for k, group in enumerate(derivs):
             for i in range(n):
@@ -324,6 +353,14 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
         ref_lane = _Ref(p.reference.law, t, _namespace(layout, "reference."), n)
         for i in range(n):
             tr.assign(f"r0_{i}", ref_lane.order(0)[i])
+        orders = 0
+        if reference_inputs:
+            tr.section("ref_in")
+            ref_in = _Ref(p.reference.law, t, _namespace(layout, "reference."), n)
+            orders = max(ref.used | {1}) + 1
+            for k in range(orders):
+                for i in range(n):
+                    tr.assign(f"ref_in[{k * n + i}]", ref_in.order(k)[i])
         tr.section("cur_out")  # an electric drive's currents for the recorder (applied voltage uu{i})
         if plant_model.electric is not None:
             from ..plant import current_law
@@ -335,4 +372,4 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None) -> dict:
                 tr.assign(f"c0_{i}", current[i])
     return {**tr.sections, "setup": tr.setup, "extended": tr.end, "size": layout.size, "n": n, "nx": p.plant_size,
             "m": p.state_size, "wsize": ws.size, "w_ref": ws.ref_out, "w_cur": ws.cur_out,
-            "electric": plant_model.electric is not None, "general": variant != "specialised"}
+            "electric": plant_model.electric is not None, "general": variant != "specialised", "ref_orders": orders}
