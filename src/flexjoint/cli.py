@@ -344,5 +344,43 @@ def sweep_summary_cmd(out, metrics, by) -> None:
     click.echo(f"written: {Path(out) / 'summary.md'}, {Path(out) / 'summary.json'}")
 
 
+@main.command("export", epilog="""\b
+Examples:
+  flexjoint export paper-sim1 --format c --out gen/sim1
+  flexjoint export paper-sim1 --format fmu --out gen/fmu                  (closed loop)
+  flexjoint export paper-sim1 --format fmu --fmu-kind plant --out gen/fmu --force
+docs/export.md describes the C interface and the FMU's variables.""")
+@click.argument("scenario")
+@click.option("--format", "fmt", default="c", show_default=True, metavar="c|fmu",
+              help="c: the controller (with its reference) and the plant as C99 files; fmu: an FMI 2.0 "
+                   "co-simulation FMU.")
+@click.option("--out", type=_Folder(), required=True, help="Output folder (new or empty, unless --force).")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scenario value (repeatable).")
+@click.option("--fmu-kind", "fmu_kind", default="closed-loop", show_default=True, metavar="closed-loop|plant",
+              help="With --format fmu: the closed loop, or the plant alone (inputs: motor torques or voltages).")
+@click.option("--name", default=None, help="C name of the files and functions [default: the scenario's name].")
+@click.option("--force", is_flag=True, help="Write into an existing non-empty --out folder.")
+@click.option("--sources-only", is_flag=True, help="Write the sources without compiling them (no C compiler needed).")
+def export_cmd(scenario, fmt, out, sets, fmu_kind, name, force, sources_only) -> None:
+    """Write SCENARIO's traced laws as C for a real-time loop, or its arm as an FMU."""
+    from . import export
+    from .errors import InputError
+
+    if fmt not in export.FORMATS:
+        raise InputError("--format", f"unknown format {fmt!r}; use c or fmu")
+    if fmu_kind not in ("closed-loop", "plant"):
+        raise InputError("--fmu-kind", f"unknown kind {fmu_kind!r}; use closed-loop or plant")
+    if fmt == "c":
+        result = export.c(scenario, out, _overrides(sets), name=name, force=force, sources_only=sources_only)
+    else:
+        result = export.fmu(scenario, out, fmu_kind, _overrides(sets), name=name, force=force,
+                            sources_only=sources_only)
+    low = result.lowered
+    what = "compiled with -std=c99 -O2 -Wall -Wextra -Werror" if result.compiled else "sources only, not compiled"
+    click.echo(f"{low.scenario.name}: {low.law_names}, {low.n} joints, "
+               f"{'closed-form' if low.variant == 'specialised' else 'Newton-Euler'} dynamics ({what}) -> "
+               + ", ".join(str(f) for f in result.files))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -78,7 +78,8 @@ def lowered(scenario, overrides: dict | None = None, name: str | None = None):
     from .lower import lower
 
     sc = _scenario(scenario, overrides)
-    return lower(sc, c_name(name or sc.name))
+    base = re.sub(r" \(.*\)$", "", sc.name) if overrides else sc.name  # without the overrides load_scenario adds
+    return lower(sc, c_name(name or base))
 
 
 def c(scenario, out: str | Path, overrides: dict | None = None, name: str | None = None, force: bool = False,

@@ -61,8 +61,11 @@ class Statement:
 
 def _key(node: ast.Subscript) -> str | None:
     """``base[3]`` for a constant index (a store or load tracked by :func:`live`), else None."""
-    if isinstance(node.value, ast.Name) and isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int):
-        return f"{node.value.id}[{node.slice.value}]"
+    if not isinstance(node.value, ast.Name):
+        return None
+    index = node.slice.lower if isinstance(node.slice, ast.Slice) else node.slice  # a slice: where it starts
+    if isinstance(index, ast.Constant) and isinstance(index.value, int):
+        return f"{node.value.id}[{index.value}]"
     return None
 
 
@@ -98,7 +101,7 @@ def parse(line: str) -> Statement:
     if isinstance(target, ast.Name):
         defs = (target.id,)
     elif isinstance(target, ast.Subscript):
-        key = _key(target)
+        key = None if isinstance(target.slice, ast.Slice) else _key(target)
         if key is None:
             raise PrintError(f"a store needs a constant index: {line!r}")
         defs = (key,)
