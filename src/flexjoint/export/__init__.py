@@ -7,11 +7,11 @@ C99 (:mod:`.cprint`), so a law is still defined once:
 - :func:`c`: ``flexjoint_<name>.h/.c``, the controller with its reference, and
   ``flexjoint_<name>_plant.h/.c``, the plant, for a real-time loop (docs/export.md);
 - :func:`fmu`: an FMI 2.0 co-simulation FMU of the closed loop or of the plant alone
-  (:mod:`.fmu`).
+  (:mod:`.fmu_writer`).
 
 Modules: :mod:`.cprint` (the C printer), :mod:`.newton_euler` (the Newton-Euler kernel traced
 into a C function), :mod:`.lower` (a scenario's statements cut into the C files' units),
-:mod:`.source` (the controller and plant files), :mod:`.fmu` (the FMU), :mod:`.compiler` (the
+:mod:`.source` (the controller and plant files), :mod:`.fmu_writer` (the FMU), :mod:`.compiler` (the
 system C compiler).
 """
 
@@ -129,8 +129,8 @@ def fmu(scenario, out: str | Path, kind: str = "closed-loop", overrides: dict | 
         force: bool = False, sources_only: bool = False) -> Export:
     """Write an FMI 2.0 co-simulation FMU of ``scenario`` as ``out/<name>.fmu``: ``kind``
     ``"closed-loop"`` (controller and plant; inputs: a link-side disturbance) or ``"plant"``
-    (inputs: the motor torques, or voltages on an electric drive). See :mod:`.fmu`."""
-    from .fmu import write_fmu
+    (inputs: the motor torques, or voltages on an electric drive). See :mod:`.fmu_writer`."""
+    from .fmu_writer import write_fmu
 
     if kind not in ("closed-loop", "plant"):
         raise InputError("--fmu-kind", f"must be closed-loop or plant, got {kind!r}")

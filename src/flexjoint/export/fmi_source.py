@@ -1,7 +1,7 @@
 """``fmu.c``: the FMI 2.0 co-simulation functions around the exported controller and plant.
 
 Written from the FMI 2.0 standard (section 4, co-simulation); the headers ``fmi2Functions.h``
-and the types come from the importing tool (FMPy ships them; :func:`.fmu.fmi_headers`). One
+and the types come from the importing tool (FMPy ships them; :func:`.fmu_writer.fmi_headers`). One
 instance holds the parameters of the controller and of the plant, the state ``s`` (plant
 state, then the controller's adaptive state), the inputs and the computed outputs.
 """
