@@ -280,3 +280,39 @@ def test_no_compiler_is_one_line_and_sources_only_still_writes(tmp_path, monkeyp
     assert "sources/fmu.c" in names and not any(n.startswith("binaries/") for n in names)
     monkeypatch.setenv("CC", "no-such-cc")
     _one_error_line(_cli(["paper-sim1", "--out", str(tmp_path / "cc")]), "CC='no-such-cc'")
+
+
+# ------------------------------------------------------------------- the real-time harness
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make")
+def test_the_harness_example_builds_and_tracks_the_run(tmp_path):
+    """examples/export: make exports paper-sim1 and builds the harness; its fixed-rate loop of
+    the exported law against the exported plant ends where flexjoint run under sampled control
+    at the same period does."""
+    import subprocess
+    import sys
+
+    here = Path(__file__).resolve().parents[1] / "examples" / "export"
+    sets = {"simulation.t_final": 0.1, "reference.duration": 0.1}
+    flags = " ".join(f"--set {k}={v}" for k, v in sets.items())
+    subprocess.run(["make", "-f", str(here / "Makefile"), f"GEN={tmp_path / 'gen'}", f"BIN={tmp_path / 'harness'}",
+                    f"FLEXJOINT={sys.executable} -m flexjoint.cli", f"SET={flags}"], check=True, capture_output=True)
+    for substeps in (1, 4):
+        calls = 400 // substeps
+        proc = subprocess.run([str(tmp_path / "harness"), "--calls", str(calls), "--substeps", str(substeps)],
+                              check=True, capture_output=True, text=True)
+        lines = dict(line.split(":", 1) for line in proc.stdout.splitlines())
+        assert f"{calls} calls" in lines["law"] and "median" in lines["law"]
+        final = np.array(lines["final"].split()[3:], dtype=float)
+        dt = 2.5e-4
+        run = simulate(load_scenario("paper-sim1", {**sets, "simulation.control_rate": 1.0 / (substeps * dt),
+                                                     "simulation.output_dt": substeps * dt}), warn=False)
+        assert float(lines["final"].split()[1]) == pytest.approx(0.1, abs=1e-12)
+        # one period: bit-equal; four: z advanced by period * dz at once rather than in four steps of dt
+        np.testing.assert_allclose(final, run.x[-1], rtol=0, atol=1e-12 * np.abs(run.x).max())
+        assert float(lines["max |e|"].split()[0]) == pytest.approx(np.abs(run.e).max(), rel=1e-12)
+    proc = subprocess.run([str(tmp_path / "harness"), "--calls", "20", "--substeps", "4", "--rate", "1000"],
+                          check=True, capture_output=True, text=True)
+    assert "periods of 1 ms overran" in proc.stdout
