@@ -113,4 +113,5 @@ class KernelCalls:
         return out
 
     def jet(self, arm_offset: int, rows: list):
-        raise TraceError("Taylor-mode inverse dynamics (m.inverse_dynamics_jet) has no C form in the export yet")
+        raise TraceError("Taylor-mode inverse dynamics (m.inverse_dynamics_jet, which efl, pbc and pd-ff use) has "
+                         "no C form: exported laws may call m.mass_bias, mass_matrix, bias, gravity and solve")
