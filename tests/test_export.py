@@ -316,3 +316,22 @@ def test_the_harness_example_builds_and_tracks_the_run(tmp_path):
     proc = subprocess.run([str(tmp_path / "harness"), "--calls", "20", "--substeps", "4", "--rate", "1000"],
                           check=True, capture_output=True, text=True)
     assert "periods of 1 ms overran" in proc.stdout
+
+
+@needs_cc
+def test_the_worked_example_of_the_docs_compiles_and_runs(tmp_path):
+    """docs/export.md: a user's law (MyPID) to a compiled binary, as written there."""
+    import subprocess
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "export.md").read_text()
+    main_c = re.findall(r"```c\n(#include <stdio.h>.*?)```", text, re.S)[0]
+    (tmp_path / "main.c").write_text(main_c)
+    scenario = tmp_path / "my-pid.toml"
+    scenario.write_text((DOCS / "my-pd.toml").read_text().replace('"my_laws.py:MyPD"', f'"{DOCS / "my_laws.py"}:MyPID"'))
+    export.c(scenario, tmp_path / "gen" / "pid", name="pid")
+    gen = tmp_path / "gen" / "pid"
+    subprocess.run([*find(), *STRICT, f"-I{gen}", "main.c", str(gen / "flexjoint_pid.c"), str(gen / "flexjoint_pid_plant.c"),
+                    "-lm", "-o", "pid"], cwd=tmp_path, check=True, capture_output=True)
+    out = subprocess.run([str(tmp_path / "pid")], check=True, capture_output=True, text=True).stdout
+    q = [float(v) for v in out.split("=")[1].split(",")[0].split()]
+    assert np.allclose(q, np.pi / 2, atol=0.01), out  # the paper's move ends at pi/2 after 20 s

@@ -176,7 +176,7 @@ def _guid(parts: list[str]) -> str:
 def write_fmu(low: Lowered, out: Path, kind: str, sources_only: bool):
     """Write ``out/<name>.fmu`` (sources, and unless ``sources_only`` the binary for this
     machine); returns an :class:`flexjoint.export.Export`."""
-    from . import Export
+    from .output import Export
     from .fmi_source import fmu_source
 
     files = {**controller_files(low), **plant_files(low)} if kind == "closed-loop" else plant_files(low)
