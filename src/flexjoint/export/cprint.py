@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import ast
 import math
-import re
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -128,9 +127,6 @@ def live(statements: list[Statement], wanted: Callable[[str], bool]) -> list[Sta
             needed.update(st.reads)
     keep.reverse()
     return keep
-
-
-_IDENT = re.compile(r"^[A-Za-z_]\w*$")
 
 
 class CPrinter:
@@ -284,7 +280,3 @@ class CPrinter:
             else:
                 out.append(f"{self.subscript(target)} = {value};")
         return out
-
-
-def is_identifier(text: str) -> bool:
-    return bool(_IDENT.match(text))

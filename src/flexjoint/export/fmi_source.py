@@ -32,7 +32,7 @@ def fmu_source(low: Lowered, kind: str, vs: list, guid: str) -> str:
     members += [f"    double s[{m}];", f"    double u[{n}];", f"    double phi[{n}];", f"    double ref[{max(nref, n)}];",
                 f"    double e[{n}];", f"    double cur[{n}];"]
     if closed:
-        rhs = [f"static void rhs(model *m, double t, const double *s, double *ds, double *u)", "{",
+        rhs = ["static void rhs(model *m, double t, const double *s, double *ds, double *u)", "{",
                f"    double ref[{nref}];",
                f"    {ctrl}_reference(t, &m->cp, ref);",
                f"    {ctrl}_law(t, s, ref, &m->cp, s + {nx}, u, ds + {nx});",
@@ -119,7 +119,7 @@ def fmu_source(low: Lowered, kind: str, vs: list, guid: str) -> str:
         "fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }",
         "fmi2Status fmi2Reset(fmi2Component c)", "{", "    model *m = (model *)c;",
         "    m->time = m->start = 0.0;", "    m->step = 0;", "    m->on_grid = 1;",
-        f"    memset(m->u, 0, sizeof m->u);", "    memset(m->phi, 0, sizeof m->phi);", "    set_defaults(m);", "    refresh(m);",
+        "    memset(m->u, 0, sizeof m->u);", "    memset(m->phi, 0, sizeof m->phi);", "    set_defaults(m);", "    refresh(m);",
         "    return fmi2OK;", "}", "",
         "fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])", "{",
         "    model *m = (model *)c;", "    refresh(m);", "    for (size_t k = 0; k < nvr; ++k) {", "        switch (vr[k]) {",

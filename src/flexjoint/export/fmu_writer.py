@@ -29,7 +29,6 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from ..errors import InputError
-from .cprint import c_literal
 from .lower import Lowered
 from .source import controller_files, plant_files
 
@@ -215,4 +214,4 @@ def write_fmu(low: Lowered, out: Path, kind: str, sources_only: bool):
     return result
 
 
-__all__ = ["Variable", "variables", "model_description", "write_fmu", "fmi_headers", "platform_folder", "c_literal"]
+__all__ = ["Variable", "variables", "model_description", "write_fmu", "fmi_headers", "platform_folder"]

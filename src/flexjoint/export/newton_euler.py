@@ -20,7 +20,6 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..kernels import arm_block, mass_bias_flat, workspace_size
-from ..specialised.context import NotSpecialisable, TracedModel  # noqa: F401  (the provider protocol)
 from ..specialised.trace import Sym, Traced, TraceError, Tracer, atom, call, sqrt, traced_array, tracing
 from .cprint import CPrinter, live, parse
 
