@@ -430,14 +430,17 @@ def export_cmd(scenario, fmt, out, sets, fmu_kind, name, force, sources_only) ->
                + ", ".join(str(f) for f in result.files))
 
 
-if __name__ == "__main__":  # pragma: no cover
-    main()
 
 
 def _register() -> None:
-    from .tune_cli import tune_cmd
+    from .tune_cli import tune_cmd, tune_compare_cmd
 
     main.add_command(tune_cmd)
+    main.add_command(tune_compare_cmd)
 
 
 _register()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

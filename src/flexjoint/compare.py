@@ -103,7 +103,7 @@ def execute(run: Run) -> dict:
         n = scenario._built[0].n
         nan = [float("nan")] * n
         return {"controller": run.controller, "condition": run.condition, "mise": float("nan"),
-                "max_abs_error": nan, "max_abs_torque": nan, "max_abs_joint_torque": nan,
+                "max_abs_error": nan, "max_abs_torque": nan, "rms_torque": nan, "max_abs_joint_torque": nan,
                 "effort": scenario._built[0].rigid.limits.effort.tolist(), "status": f"failed ({type(exc).__name__}: {exc})",
                 "wall_time": 0.0, "t": np.zeros(0), "e_norm": np.zeros(0), "tau_norm": np.zeros(0)}
     m = result.metrics
@@ -111,7 +111,7 @@ def execute(run: Run) -> dict:
     arm = scenario._built[0]
     return {
         "controller": run.controller, "condition": run.condition, "mise": m["mise"],
-        "max_abs_error": m["max_abs_error"], "max_abs_torque": m["max_abs_torque"],
+        "max_abs_error": m["max_abs_error"], "max_abs_torque": m["max_abs_torque"], "rms_torque": m["rms_torque"],
         "max_abs_joint_torque": m["max_abs_joint_torque"], "effort": arm.rigid.limits.effort.tolist(),
         "status": result.status,
         "wall_time": result.meta["wall_time"], "t": result.t[::step],

@@ -15,6 +15,12 @@ def controllers() -> dict[str, dict]:
     return _table("controllers")
 
 
+def search_spaces() -> dict[str, dict[str, str]]:
+    """The search space of each named controller for ``flexjoint tune-compare``:
+    ``{name: {controller key: DIST}}`` (``matrix/search.toml``)."""
+    return _table("search")
+
+
 def conditions() -> dict[str, dict]:
     """Named conditions: ``{name: {"description": ..., "set": {dotted key: value}}}``."""
     return _table("conditions")
@@ -55,7 +61,7 @@ def controller_table(scenario, name: str) -> dict:
     """The ``[controller]`` table of the named controller ``name`` for ``scenario``: the table's
     entry, with the scenario's own ``[compare.<name>]`` gains, and on an electric drive a torque
     law under the current loop (:func:`on_electric_drive`)."""
-    table = {k: v for k, v in controllers()[name].items() if k not in ("description", "drive", "tune")}
+    table = {k: v for k, v in controllers()[name].items() if k not in ("description", "drive")}
     table.update(scenario.compare.get(name, {}))
     if scenario.drive.R is not None:
         table["kind"] = on_electric_drive(table["kind"])

@@ -7,6 +7,8 @@ with :func:`dataclasses.replace` (or :meth:`FlexibleArm.with_drive`), never by m
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -27,10 +29,29 @@ def _check_body(body, label: str) -> None:
     if not (np.isfinite(mass) and mass > 0):
         raise InputError(f"{label}.mass", f"must be a positive mass in kg, got {mass:g}")
     object.__setattr__(body, "mass", mass)
-    com = np.array(body.com, dtype=float).reshape(-1)
+    try:
+        com, inertia = np.asarray(body.com, dtype=float), np.asarray(body.inertia, dtype=float)
+    except (TypeError, ValueError):
+        com, inertia = _mass_properties(label, body.com, body.inertia)
+    else:  # the same properties were checked before (a study builds the same arm many times)
+        com, inertia = _cached_properties(label, com.shape, com.tobytes(), inertia.shape, inertia.tobytes())
+    object.__setattr__(body, "com", com)
+    object.__setattr__(body, "inertia", inertia)
+
+
+@functools.lru_cache(maxsize=4096)
+def _cached_properties(label: str, com_shape, com_bytes: bytes, inertia_shape, inertia_bytes: bytes):
+    com = np.frombuffer(com_bytes).reshape(com_shape)
+    inertia = np.frombuffer(inertia_bytes).reshape(inertia_shape)
+    return _mass_properties(label, com, inertia)
+
+
+def _mass_properties(label: str, com, inertia) -> tuple[np.ndarray, np.ndarray]:
+    """The centre of mass (3,) and inertia tensor (3, 3) of a body, checked and read-only."""
+    com = np.array(com, dtype=float).reshape(-1)
     if com.shape != (3,) or not np.all(np.isfinite(com)):
         raise InputError(f"{label}.com", "must be 3 finite numbers (x, y, z) in m")
-    inertia = np.array(body.inertia, dtype=float)
+    inertia = np.array(inertia, dtype=float)
     if inertia.shape == (3,):
         inertia = np.diag(inertia)
     if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
@@ -44,8 +65,7 @@ def _check_body(body, label: str) -> None:
             f"must be positive definite (smallest eigenvalue {eig.min():g} kg m^2); "
             "give principal moments > 0",
         )
-    object.__setattr__(body, "com", _frozen(com))
-    object.__setattr__(body, "inertia", _frozen(inertia))
+    return _frozen(com), _frozen(inertia)
 
 
 def _finite(body, label: str, attrs: tuple[str, ...]) -> None:

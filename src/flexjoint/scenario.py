@@ -10,6 +10,7 @@ message names the field and what would be valid.
 from __future__ import annotations
 
 import copy
+import functools
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -359,7 +360,7 @@ def _expand_arm(raw: dict) -> None:
         preset = arm.setdefault("preset", "paper")  # no links and no preset: the paper's arm
         rigid = _preset_arm(preset)
         if rigid is not None:
-            arm["links"] = [_link_dict(ln) for ln in rigid.links]
+            arm["links"] = copy.deepcopy(_preset_links(preset))
             arm.setdefault("gravity", rigid.gravity.tolist())
 
 
@@ -657,6 +658,11 @@ def dump_scenario(scenario: Scenario) -> str:
     return tomli_w.dumps(data)
 
 
+@functools.lru_cache(maxsize=None)
+def _preset_links(preset: str) -> list[dict]:
+    return [_link_dict(ln) for ln in _preset(preset).links]
+
+
 def _link_dict(link) -> dict:
     return {"d": link.d, "a": link.a, "alpha": link.alpha, "mass": link.mass, "com": link.com.tolist(),
             "inertia": np.diag(link.inertia).tolist() if np.allclose(link.inertia, np.diag(np.diag(link.inertia)))
@@ -664,12 +670,20 @@ def _link_dict(link) -> dict:
 
 
 def _preset_arm(preset: str | None):
+    if preset is None:
+        return None
+    if not isinstance(preset, str):
+        raise InputError("arm.preset", f"unknown preset {preset!r}; choose one of paper, planar-two-link, "
+                                       "puma560-3links")
+    return _preset(preset)
+
+
+@functools.lru_cache(maxsize=None)
+def _preset(preset: str):  # an immutable RigidArm: built once
     from . import presets
 
     table = {"paper": presets.paper_rigid_arm, "planar-two-link": presets.planar_two_link,
              "puma560-3links": presets.puma560_three_links}
-    if preset is None:
-        return None
-    if not isinstance(preset, str) or preset not in table:
+    if preset not in table:
         raise InputError("arm.preset", f"unknown preset {preset!r}; choose one of {', '.join(table)}")
     return table[preset]()

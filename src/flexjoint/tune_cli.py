@@ -98,3 +98,44 @@ def tune_cmd(scenario, out, trials, params, over, samples, sample, penalty, sets
         click.echo(f"flexjoint: error: interrupted: {result.trials} finished trials are in {Path(out) / 'study.journal'};"
                    " run the same command again to resume", err=True)
         sys.exit(130)
+
+
+@click.command("tune-compare", epilog="""\b
+Example:
+  flexjoint tune-compare paper-sim1 --out runs/fair --trials 100 --controllers fl,fl-comp,dafc-comp,pd,sp,pbc \\
+      --train nominal,model+20,dist-const --test model-20,payload,dist-sine,noise,zoh-1khz --limit "max_abs_torque<=20"
+
+\b
+Every controller gets the same study (sampler, seed, trials, training conditions, objective, limits,
+--set values) over its search space (src/flexjoint/matrix/search.toml); each study is a
+flexjoint tune folder OUT/<controller>, resumable. FAIR.md compares typed and tuned gains on the
+training and the held-out conditions.""")
+@click.argument("scenario")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Folder of FAIR.md and one study folder per controller.")
+@click.option("--trials", type=click.IntRange(1), required=True, help="The budget: trials of every controller.")
+@click.option("--controllers", "names", required=True, metavar="A,B,...", help="Named controllers.")
+@click.option("--train", default="nominal,model+20,dist-const", show_default=True, metavar="X,Y,...",
+              help="The conditions the controllers are tuned on.")
+@click.option("--test", default="model-20,payload,dist-sine,noise,zoh-1khz", show_default=True, metavar="X,Y,...",
+              help="The held-out conditions.")
+@click.option("--jobs", type=click.IntRange(1, 64), default=2, show_default=True,
+              help="Processes for the evaluation runs.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scenario value in every run.")
+@click.option("--objective", default="mise", show_default=True, help="The studies' metric.")
+@click.option("--aggregate", default="max", show_default=True, help="Over the training conditions.")
+@click.option("--limit", "limits", multiple=True, metavar="METRIC<=BOUND", help="A limit for every controller.")
+@click.option("--sampler", type=click.Choice(["tpe", "cmaes", "random"]), default="tpe", show_default=True)
+@click.option("--batch", type=click.IntRange(1, 4096), default=8, show_default=True)
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True)
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def tune_compare_cmd(scenario, out, trials, names, train, test, jobs, sets, objective, aggregate, limits, sampler,
+                     batch, seed, quiet) -> None:
+    """Tune every controller of a list alike on SCENARIO, then compare them on held-out conditions."""
+    from .fair import fair_comparison
+
+    split = lambda text: [x.strip() for x in text.split(",") if x.strip()]  # noqa: E731
+    path = fair_comparison(scenario, split(names), split(train), split(test), trials, out, seed=seed,
+                           sets=_overrides(sets), objective=objective, aggregate=aggregate, limits=list(limits),
+                           sampler=sampler, batch=batch, jobs=jobs, quiet=quiet, echo=click.echo)
+    click.echo(f"report: {path}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..errors import InputError
@@ -25,7 +27,15 @@ def lyapunov_p(k1: float, k2: float, q: np.ndarray | None = None) -> np.ndarray:
     if not (k1 > 0 and k2 > 0):
         raise InputError("controller.k1/k2", f"must both be > 0 for a Hurwitz A, got k1={k1}, k2={k2}")
     q = np.eye(2) if q is None else np.asarray(q, dtype=float)
-    if q.shape != (2, 2) or not np.allclose(q, q.T) or np.linalg.eigvalsh(q).min() <= 0:
+    if q.shape != (2, 2):
+        raise InputError("controller.Q", "must be a symmetric positive-definite 2x2 matrix, e.g. [[1, 0], [0, 1]]")
+    return _solved(float(k1), float(k2), q.tobytes()).copy()
+
+
+@functools.lru_cache(maxsize=1024)
+def _solved(k1: float, k2: float, q_bytes: bytes) -> np.ndarray:
+    q = np.frombuffer(q_bytes).reshape(2, 2)
+    if not np.allclose(q, q.T) or not np.all(np.isfinite(q)) or np.linalg.eigvalsh(q).min() <= 0:
         raise InputError("controller.Q", "must be a symmetric positive-definite 2x2 matrix, e.g. [[1, 0], [0, 1]]")
     a = error_dynamics_matrix(k1, k2)
     import scipy.linalg  # here, not at import: it costs a tenth of a second

@@ -98,7 +98,7 @@ def tune(scenario: str, out: str | Path, params: list[str], trials: int = 50, *,
     from .objective import DEFAULT_PENALTY
     from .outputs import read_baseline, write_baseline, write_best, write_report, write_trials
     from .setup import RECORD, check_record, make_plan, record
-    from .study import best_trial, run
+    from .study import best_trial, result, run
 
     optuna()  # first: without Optuna, the one-line "install the tune extra"
     plan, base, scenario_obj = make_plan(str(scenario), list(params), sets=sets, objective=objective,
@@ -137,8 +137,8 @@ def tune(scenario: str, out: str | Path, params: list[str], trials: int = 50, *,
                               outcome.wall_time)
     best = best_trial(study)
     done = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
-    return TuneResult(out, study, len(done), sum(bool(t.user_attrs.get("feasible", True)) for t in done),
-                      None if best is None else best.number, None if best is None else best.user_attrs["objective"],
+    return TuneResult(out, study, len(done), sum(bool(result(t).get("feasible", True)) for t in done),
+                      None if best is None else best.number, None if best is None else result(best)["objective"],
                       None if best is None else dict(best.params),
                       None if best is None else plan.overrides(dict(best.params)), best_path, report,
                       outcome.interrupted, outcome.wall_time, outcome.runs)

@@ -38,8 +38,10 @@ class Evaluator:
     def rows(self, runs: list[Run], stop: threading.Event | None = None,
              done: Callable[[int], None] | None = None) -> list[dict] | None:
         """The row of every run, in order; None if ``stop`` was set before they all finished.
-        ``done(count)`` is called as chunks finish."""
-        chunks = [runs[i:i + self.chunk] for i in range(0, len(runs), self.chunk)]
+        ``done(count)`` is called as chunks finish. Locally the runs go as one call (the batch
+        engine groups them by structure and fills its SIMD lanes); on Dask in chunks."""
+        size = len(runs) if self.backend == "local" else self.chunk
+        chunks = [runs[i:i + size] for i in range(0, len(runs), max(size, 1))]
         found: dict[str, dict] = {}
         if self.backend == "local":
             for part in chunks:
@@ -90,3 +92,10 @@ class Evaluator:
 def trial_runs(trial: int, overrides: dict[str, Any], cases: list) -> list[Run]:
     """The runs of one trial: its overrides with each case's on top, ids ``<trial>:<case>``."""
     return [Run(f"{trial}:{k}", {**overrides, **case.overrides}, 0, 0) for k, case in enumerate(cases)]
+
+
+def batch_runs(trials: list[tuple[int, dict[str, Any]]], cases: list) -> list[Run]:
+    """The runs of a batch of ``(trial number, overrides)``, case by case: the runs of one
+    case share their structure, so a chunk of them fills the SIMD lanes of one compiled group."""
+    per_trial = [trial_runs(number, over, cases) for number, over in trials]
+    return [runs[k] for k in range(len(cases)) for runs in per_trial]

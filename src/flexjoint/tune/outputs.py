@@ -12,7 +12,7 @@ import numpy as np
 
 from ..atomic import write_text_atomic
 from ..sweep.store import flatten, write_table
-from .study import Plan, best_trial
+from .study import Plan, best_trial, result
 
 #: Metrics the before/after figure shows, with their axis labels.
 SHOWN = (("mise", "MISE (rad²)"), ("max_abs_error", "max |e| (rad)"), ("max_abs_torque", "peak |τ_m| (N·m)"))
@@ -25,7 +25,7 @@ def trial_rows(study, plan: Plan) -> list[dict]:
     for t in study.get_trials(deepcopy=False):
         row = {"trial": t.number, "state": t.state.name.lower()}
         row.update({p.key: t.params.get(p.key) for p in plan.params})
-        attrs = t.user_attrs
+        attrs = result(t)
         row["objective"] = attrs.get("objective", math.nan)
         row["feasible"] = attrs.get("feasible")
         row["limit_excess"] = max(attrs.get("constraints") or [math.nan])
@@ -60,7 +60,7 @@ def write_best(study, plan: Plan, raw_base: tuple, out: Path, name: str) -> Path
     provenance = dict(raw.get("provenance") or {})
     provenance["tuned"] = (f"flexjoint tune, trial {best.number} of {len(study.trials)}: {plan.objective.metric} "
                            f"({plan.objective.aggregate} over {', '.join(c.name for c in plan.cases)}) = "
-                           f"{best.user_attrs['objective']:.6g}; tuned " +
+                           f"{result(best)['objective']:.6g}; tuned " +
                            ", ".join(f"{p.key} ({p.text})" for p in plan.params))
     raw["provenance"] = provenance
     raw["name"] = f"{name} (tuned)"
@@ -95,8 +95,8 @@ def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: st
     if not done:
         return paths
     number = np.array([t.number for t in done])
-    value = np.array([t.user_attrs["objective"] for t in done])
-    feasible = np.array([bool(t.user_attrs.get("feasible", True)) for t in done])
+    value = np.array([result(t)["objective"] for t in done])
+    feasible = np.array([bool(result(t).get("feasible", True)) for t in done])
     log = bool((value > 0).all() and value.max() / value.min() > 100)
 
     fig = _axes()
@@ -154,7 +154,7 @@ def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: st
     if best is not None and baseline is not None:
         fig = _axes((3.4 * len(SHOWN), 3.4))
         cases = [c.name for c in plan.cases]
-        tuned = {r["case"]: r for r in best.user_attrs["runs"]}
+        tuned = {r["case"]: r for r in result(best)["runs"]}
         start = {r["case"]: r for r in baseline}
         x = np.arange(len(cases))
         for i, (metric, label) in enumerate(SHOWN):
@@ -209,7 +209,7 @@ def importances(study, plan: Plan) -> dict[str, float]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "computes the importances ... to achieve low target values"
             return opt.importance.get_param_importances(study, evaluator=evaluator,
-                                                        target=lambda t: t.user_attrs["objective"])
+                                                        target=lambda t: result(t)["objective"])
     except (RuntimeError, ValueError):  # too few distinct values to split on
         return {}
 
@@ -222,7 +222,7 @@ def write_report(study, plan: Plan, baseline: list[dict] | None, out: Path, name
     paths = figures(study, plan, baseline, out, name)
     trials = study.get_trials(deepcopy=False)
     done = [t for t in trials if t.state.name == "COMPLETE"]
-    feasible = [t for t in done if t.user_attrs.get("feasible", True)]
+    feasible = [t for t in done if result(t).get("feasible", True)]
     best = best_trial(study)
     lines = [f"# Tuning of {name}", "",
              f"{len(done)} finished trials ({len(feasible)} feasible, {len(trials) - len(done)} failed or running) "
@@ -239,7 +239,7 @@ def write_report(study, plan: Plan, baseline: list[dict] | None, out: Path, name
     if best is None:
         lines += ["No feasible trial yet: every finished trial broke a limit or none finished.", ""]
     else:
-        lines += [f"## Best: trial {best.number}, {plan.objective.metric} = {best.user_attrs['objective']:.4g}", "",
+        lines += [f"## Best: trial {best.number}, {plan.objective.metric} = {result(best)['objective']:.4g}", "",
                   "| parameter | scenario's value | best |", "|---|---|---|"]
         from ..sweep.design import lookup
         from .space import split_joint
@@ -257,7 +257,7 @@ def write_report(study, plan: Plan, baseline: list[dict] | None, out: Path, name
         lines += ["", "Per scenario of the set, the scenario's own values against the best trial's:", "",
                   "| scenario | MISE, own | MISE, best | max abs(e), own | best | peak abs(τ_m), own | best | status, own | best |",
                   "|---|---|---|---|---|---|---|---|---|"]
-        tuned = {r["case"]: r for r in best.user_attrs["runs"]}
+        tuned = {r["case"]: r for r in result(best)["runs"]}
         start_rows = {r["case"]: r for r in (baseline or [])}
         for c in plan.cases:
             s, b = start_rows.get(c.name, {}), tuned[c.name]

@@ -59,6 +59,11 @@ def make_plan(scenario: str, params: list[str], *, sets: dict | None = None, obj
                 raise InputError(f"--sample {s.key}", f"--param {p.key} tunes it too; draw another key")
         draws = make_draws(resolved, samplers, samples, seed)
     case_list = cases(base, list(over or []), draws)
+    noisy = next((c.name for c in case_list if any(k.startswith("noise.") for k in c.overrides)), None)
+    if noisy is not None:
+        raise InputError("--over", f"{noisy!r} adds measurement noise, which batches run in the Python loop (about a "
+                                   "thousand times slower than the compiled one); keep it for a held-out set "
+                                   "(flexjoint tune-compare --test)")
     for p in parsed:
         for case in case_list:
             if any(_overlap(k, p.key) for k in case.overrides):

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import InputError
-from .evaluate import Evaluator, trial_runs
+from .evaluate import Evaluator, batch_runs
 from .journal import STUDY, optuna, storage
 from .objective import Case, Limit, Objective
 from .space import Param, overrides
@@ -130,16 +130,17 @@ def run(plan: Plan, out, trials: int, evaluator: Evaluator, quiet: bool = False,
                     study.sampler = make_sampler(plan, len(study.trials))
                     asked = [study.ask(distributions) for _ in range(count)]
                     batch = [(t, dict(t.params)) for t in asked]
-                work = [r for t, values in batch for r in trial_runs(t.number, plan.overrides(values), plan.cases)]
+                work = batch_runs([(t.number, plan.overrides(values)) for t, values in batch], plan.cases)
                 per_trial = len(plan.cases)
                 rows = evaluator.rows(work, stop, done=lambda k: bar.update(k / per_trial))
                 if rows is None:
                     interrupted = True
                     break
                 bar.update(-len(work) / per_trial)
-                for i, (trial, _) in enumerate(batch):
+                by_run = {run.run_id: row for run, row in zip(work, rows)}
+                for trial, _ in batch:
                     told += 1
-                    _tell(study, plan, trial, rows[i * per_trial:(i + 1) * per_trial])
+                    _tell(study, plan, trial, [by_run[f"{trial.number}:{k}"] for k in range(per_trial)])
                     bar.update(1)
                 runs += len(work)
                 best = _best_value(study, plan)
@@ -156,6 +157,16 @@ def run(plan: Plan, out, trials: int, evaluator: Evaluator, quiet: bool = False,
     return Outcome(study, told, interrupted, time.perf_counter() - start, runs)
 
 
+#: The user attribute that holds what flexjoint recorded of a trial (one journal line).
+RESULT = "flexjoint"
+
+
+def result(trial) -> dict:
+    """What flexjoint recorded of a finished trial: ``objective`` (the aggregate, unpenalised),
+    ``feasible``, ``constraints`` (each limit's excess) and ``runs`` (each scenario's metrics)."""
+    return trial.user_attrs.get(RESULT, {})
+
+
 def _finished(study) -> int:
     return sum(t.state.name in ("COMPLETE", "FAIL", "PRUNED") for t in study.get_trials(deepcopy=False))
 
@@ -166,10 +177,8 @@ def _tell(study, plan: Plan, trial, rows: list[dict]) -> None:
     value = plan.objective.value(rows)
     violations = [limit.violation(rows) for limit in plan.limits]
     feasible = all(v <= 0 for v in violations)
-    trial.set_user_attr("constraints", violations)
-    trial.set_user_attr("feasible", feasible)
-    trial.set_user_attr("objective", value)
-    trial.set_user_attr("runs", [_compact(case.name, row) for case, row in zip(plan.cases, rows)])
+    trial.set_user_attr(RESULT, {"objective": value, "feasible": feasible, "constraints": violations,
+                                 "runs": [_compact(case.name, row) for case, row in zip(plan.cases, rows)]})
     if plan.constrained:  # the sampler's own constraint handling (Trial.set_constraint)
         for limit, excess in zip(plan.limits, violations):
             trial.set_constraint(limit.text, excess)
@@ -185,17 +194,17 @@ def _compact(case: str, row: dict) -> dict:
 
 def _best_value(study, plan: Plan) -> float | None:
     best = best_trial(study)
-    return None if best is None else best.user_attrs["objective"]
+    return None if best is None else result(best)["objective"]
 
 
 def best_trial(study):
     """The feasible finished trial of the least objective (the lowest number among equals), or
     None."""
     done = [t for t in study.get_trials(deepcopy=False)
-            if t.state.name == "COMPLETE" and t.user_attrs.get("feasible", True)]
+            if t.state.name == "COMPLETE" and result(t).get("feasible", True)]
     if not done:
         return None
-    return min(done, key=lambda t: (t.user_attrs["objective"], t.number))
+    return min(done, key=lambda t: (result(t)["objective"], t.number))
 
 
 def check_budget(plan: Plan, trials: int, steps_per_case: list[int]) -> None:
