@@ -9,9 +9,10 @@ import pytest
 EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.ipynb"))
 
 
-def test_there_are_the_three_notebooks():
+def test_there_are_the_four_notebooks():
     names = [p.name for p in EXAMPLES]
-    assert names == ["01_reproduce_simulation_1.ipynb", "02_custom_controller.ipynb", "03_monte_carlo.ipynb"]
+    assert names == ["01_reproduce_simulation_1.ipynb", "02_custom_controller.ipynb", "03_monte_carlo.ipynb",
+                     "04_tuning.ipynb"]
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -252,3 +253,51 @@ def test_without_optuna_the_command_says_how_to_install_it(monkeypatch, tmp_path
                                     PARAMS[0]])
     assert res.exit_code == 2 and "pip install 'flexjoint[tune]'" in res.output
     assert len(res.output.strip().splitlines()) == 1
+
+
+def test_a_killed_dask_worker_costs_no_trial(tmp_path):
+    """A study on a real cluster (a scheduler and two workers on loopback): one worker is killed
+    while it runs a batch; the study finishes and equals the same study run locally."""
+    distributed = pytest.importorskip("distributed")
+    from test_sweep_dask import _start, _wait
+
+    sets = {"simulation.t_final": 2.0, "reference.duration": 2.0}
+    local = tune("paper-sim1", tmp_path / "local", PARAMS, 24, seed=11, sets=sets, over=["nominal", "model+20"],
+                 batch=4)
+    sched_file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "cluster.log", "w")
+    procs = [_start(["distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                     "--scheduler-file", str(sched_file)], log)]
+    try:
+        _wait(sched_file.is_file, 60, "the scheduler file")
+        address = json.loads(sched_file.read_text())["address"]
+        for name in ("a", "b"):
+            procs.append(_start(["distributed.cli.dask_worker", address, "--name", name, "--nthreads", "1",
+                                 "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"], log))
+        watcher = distributed.Client(address, timeout="30s")
+        _wait(lambda: len(watcher.scheduler_info()["workers"]) == 2, 120, "two workers")
+        pids = watcher.run(os.getpid)
+        out = tmp_path / "dask"
+        proc = subprocess.Popen(_command(out, 24, "--seed", "11", "--backend", "dask", "--scheduler", address),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _wait(lambda: (out / "study.journal").is_file() and (out / "study.journal").read_text().count('"state":1') >= 4
+              and all(watcher.processing().values()), 300, "a batch on both workers")
+        victim = next(w for w, tasks in watcher.processing().items() if tasks)
+        os.kill(pids[victim], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=600)
+        assert proc.returncode == 0, stderr
+        assert len(watcher.scheduler_info()["workers"]) == 1
+        watcher.close()
+    finally:
+        if "proc" in locals() and proc.poll() is None:
+            proc.kill()
+        for p in procs:
+            p.kill()
+            p.wait()
+        log.close()
+    import optuna
+
+    from flexjoint.tune.journal import storage
+
+    study = optuna.load_study(study_name="flexjoint", storage=storage(out))
+    assert [(t.number, t.params, t.value, t.state.name) for t in study.get_trials(deepcopy=False)] == _trials(local)

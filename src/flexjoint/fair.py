@@ -46,6 +46,10 @@ def _check(scenario, names: list[str], train: list[str], test: list[str]) -> Non
         for name in names_:
             if name not in conds:
                 raise InputError(label, f"unknown condition {name!r}; choose from {', '.join(conds)}")
+    noisy = next((c for c in train if any(k.startswith("noise.") for k in conds[c].get("set", {}))), None)
+    if noisy is not None:
+        raise InputError("--train", f"{noisy!r} adds measurement noise, which the studies' batches would run in the "
+                                    "Python loop (about a thousand times slower); keep it among the held-out conditions")
     shared = sorted(set(train) & set(test))
     if shared:
         raise InputError("--test", f"{shared[0]!r} is a training condition too; held-out conditions are the ones a "

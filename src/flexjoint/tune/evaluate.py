@@ -40,7 +40,11 @@ class Evaluator:
         """The row of every run, in order; None if ``stop`` was set before they all finished.
         ``done(count)`` is called as chunks finish. Locally the runs go as one call (the batch
         engine groups them by structure and fills its SIMD lanes); on Dask in chunks."""
-        size = len(runs) if self.backend == "local" else self.chunk
+        if self.backend == "local":
+            size = len(runs)
+        else:  # about two tasks per worker thread, so every worker has work
+            threads = sum(self._cluster().nthreads().values()) or 1
+            size = min(self.chunk, max(1, -(-len(runs) // (2 * threads))))
         chunks = [runs[i:i + size] for i in range(0, len(runs), max(size, 1))]
         found: dict[str, dict] = {}
         if self.backend == "local":
