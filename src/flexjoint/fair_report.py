@@ -57,9 +57,9 @@ def write_fair_report(entries: list, base, train: list[str], test: list[str], tr
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lines = [f"# A fair comparison on `{base.name}`", "",
-             f"Every controller was tuned by `flexjoint tune` with the same budget and the same rules, then run at "
-             f"its typed gains (`matrix/controllers.toml`) and at its tuned ones on the training conditions and on "
-             f"held-out ones it was not tuned on.", "",
+             "Every controller was tuned by `flexjoint tune` with the same budget and the same rules, then run at "
+             "its typed gains (`matrix/controllers.toml`) and at its tuned ones on the training conditions and on "
+             "held-out ones it was not tuned on.", "",
              "| what | the same for every controller |", "|---|---|",
              f"| budget | {trials} trials, {sampler} sampler, seed {seed} |",
              f"| objective | `{objective}`, {aggregate} over the training conditions |",
@@ -99,9 +99,14 @@ def write_fair_report(entries: list, base, train: list[str], test: list[str], tr
             if rows:
                 lines.append(f"| {e.name} | {gains} | " + " | ".join(_cell(rows[c]) for c in [*train, *test]) + " |")
     lines += ["", "## Tuned gains", "", "| controller | key | typed | tuned | study |", "|---|---|---|---|---|"]
+    from .tune.space import at_edge, parse_param
+
     for e in entries:
+        edges = {p.key for p in map(parse_param, e.params)
+                 if e.result.best_params and at_edge(p, e.result.best_params[p.key])}
         for key, value in (e.result.best_overrides or {}).items():
-            lines.append(f"| {e.name} | `{key}` | {_fmt(_typed(base, e.name, key))} | {_fmt(value)} | "
+            edge = " (at the edge of its range)" if key in edges else ""
+            lines.append(f"| {e.name} | `{key}` | {_fmt(_typed(base, e.name, key))} | {_fmt(value)}{edge} | "
                          f"[{e.name}/TUNING.md]({e.name}/TUNING.md) |")
     lines += ["", "## What the numbers say", ""]
     lines += findings(entries, scores, train, test)

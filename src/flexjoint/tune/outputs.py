@@ -242,7 +242,7 @@ def write_report(study, plan: Plan, baseline: list[dict] | None, out: Path, name
         lines += [f"## Best: trial {best.number}, {plan.objective.metric} = {result(best)['objective']:.4g}", "",
                   "| parameter | scenario's value | best |", "|---|---|---|"]
         from ..sweep.design import lookup
-        from .space import split_joint
+        from .space import at_edge, split_joint
 
         for p in plan.params:
             key, joint = split_joint(p.key, plan.resolved, plan.n)
@@ -253,6 +253,8 @@ def write_report(study, plan: Plan, baseline: list[dict] | None, out: Path, name
             shown = f"{value:.4g}" if isinstance(value, float) else str(value)
             if p.relative:
                 shown = f"{shown} x the scenario's"
+            if at_edge(p, value):
+                shown += " (at the edge of its range: widen it)"
             lines.append(f"| `{p.key}` | {_fmt(start)} | {shown} |")
         lines += ["", "Per scenario of the set, the scenario's own values against the best trial's:", "",
                   "| scenario | MISE, own | MISE, best | max abs(e), own | best | peak abs(τ_m), own | best | status, own | best |",

@@ -59,6 +59,18 @@ class Param:
         return [float(v) for v in space(self.args[0], self.args[1], points)]
 
 
+def at_edge(param: Param, value, share: float = 0.02) -> bool:
+    """Whether ``value`` lies within ``share`` of the range's width (on a log scale for
+    ``loguniform``) from either bound: the best may lie outside the range."""
+    if param.kind == "choice":
+        return False
+    a, b = (float(x) for x in param.args)
+    x = float(value)
+    if param.kind == "loguniform":
+        a, b, x = math.log(a), math.log(b), math.log(x)
+    return min(x - a, b - x) <= share * (b - a)
+
+
 def parse_param(item: str) -> Param:
     """``key=DIST`` of ``--param`` (see the module docstring)."""
     key, sep, text = item.partition("=")
