@@ -163,9 +163,9 @@ for path, overrides in [(sys.argv[1], {}), ("paper-sim1", {}), ("paper-sim2", {}
                                         "noise.q": 1e-4, "noise.seed": 3, "model_error.mass": 1.2})]:
     sc, arm, ctrl, ref, kw = prepare(load_scenario(path, overrides))
     p = specialised.plan(arm, ctrl, ref, kw.get("disturbance"), kw.get("noise") is not None)
-    for variant in ("general", "specialised"):
-        key = specialised.structure(p, variant)
-        names.append(None if key is None else specialised._name(key))
+    for backend in ("c", "numba"):
+        for variant in ("general", "specialised"):
+            names.append(specialised.name(p, backend, variant))
 print(names)
 """
 
@@ -179,7 +179,7 @@ def test_structure_names_do_not_depend_on_the_hash_seed(tmp_path):
     scenario = law.parent / "my-pd.toml"
     scenario.write_text(SCENARIO.read_text())
     outs = [_python(["-c", _NAMES, str(scenario)], seed).stdout.strip().splitlines()[-1] for seed in ("1", "2")]
-    assert outs[0] == outs[1] and outs[0].count("flexjoint_specialised_") == 10
+    assert outs[0] == outs[1] and outs[0].count("flexjoint_specialised_") == 10 and outs[0].count("flexjoint_c_") == 10
     # the same law from another folder: the same structure (the module is the law's source)
     same = _python(["-c", _NAMES, str(SCENARIO)], "3").stdout.strip().splitlines()[-1]
     assert same == outs[0]
@@ -201,8 +201,12 @@ def test_an_unchanged_law_compiles_once_across_processes(tmp_path):
     import secrets
 
     law = tmp_path / "my_laws.py"
-    # a structure no other run has compiled: the same law, under a source of its own
-    law.write_text((DOCS / "my_laws.py").read_text() + f"\n# {secrets.token_hex(8)}\n")
+    # a structure no other run has compiled: the law with a gain formula of its own (the code is
+    # named by its text: a new comment alone would not be a new structure)
+    text = (DOCS / "my_laws.py").read_text()
+    edited = text.replace("return m.r * (p.kp * (ref.q", f"return m.r * ({1 + secrets.randbelow(10**6) / 1e12!r} * p.kp * (ref.q")
+    assert edited != text
+    law.write_text(edited)
     (tmp_path / "my-pd.toml").write_text(SCENARIO.read_text())
     run = ["-m", "flexjoint.cli", "run", "my-pd.toml", "--no-figures", "--set", "simulation.t_final=0.05"]
     first = _python([*run, "--out", "a"], "11", cwd=tmp_path)

@@ -16,7 +16,6 @@ from click.testing import CliRunner
 from flexjoint import export, load_scenario, simulate, specialised
 from flexjoint.api import prepare
 from flexjoint.cli import main
-from flexjoint.engine import _module
 from flexjoint.errors import InputError
 from flexjoint.export.compiler import STRICT, find, shared_library
 
@@ -94,7 +93,7 @@ class Plant:
         _, arm, controller, reference, kw = prepare(sc)
         p = specialised.plan(arm, controller, reference, kw.get("disturbance"), False)
         pf = specialised.with_tau_max(p, kw.get("tau_max"))
-        self.module, self.code = _module(p, pf)
+        self.module, self.code, _ = specialised.code(p, pf)
         self.pf, self.n, self.nx = self.module.extend(pf), p.n, p.plant_size
         self.noise, self.w = np.zeros((1, 4 * p.n)), np.zeros(self.module.WSIZE)
 

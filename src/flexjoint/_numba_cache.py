@@ -90,6 +90,7 @@ import contextlib
 import functools
 import hashlib
 import os
+import re
 import time
 import warnings
 from pathlib import Path
@@ -130,6 +131,7 @@ def _warn_once(key: str, message: str) -> None:
 # (a) the source stamp: the compiled modules and everything they import
 
 _COMPILERS = {"njit", "jit", "vectorize", "guvectorize", "cfunc", "stencil"}
+_COMPILER_NAME = re.compile(rb"\b(" + b"|".join(sorted(n.encode() for n in _COMPILERS)) + rb")\b")
 
 
 def _defines_compiled(tree: ast.Module) -> bool:
@@ -182,24 +184,31 @@ def package_sources(package_dir: str | os.PathLike = PACKAGE_DIR) -> list[Path]:
     globals that its module's namespace reaches, and that namespace is built by these imports.
     """
     root = Path(package_dir)
-    trees = {}
-    for p in sorted(root.rglob("*.py")):
-        if p.is_file():
+    files = {p: None for p in sorted(root.rglob("*.py")) if p.is_file()}
+    trees: dict[Path, ast.Module | None] = {}
+
+    def tree(path: Path) -> ast.Module | None:
+        if path not in trees:
             try:
-                trees[p] = ast.parse(p.read_bytes(), filename=str(p))
+                trees[path] = ast.parse(files[path], filename=str(path))
             except SyntaxError:
-                trees[p] = None  # an unparsable file cannot be ruled out: stamp it
-    todo = [p for p, t in trees.items() if t is None or _defines_compiled(t)]
+                trees[path] = None  # an unparsable file cannot be ruled out: stamp it
+        return trees[path]
+
+    for path in files:
+        files[path] = path.read_bytes()
+    # only a file that names a compiler can define compiled code: parse those, and what they import
+    todo = [p for p, data in files.items() if _COMPILER_NAME.search(data) and (tree(p) is None or _defines_compiled(tree(p)))]
     todo += [root / "__init__.py", root / Path(__file__).name]
-    todo = [p for p in todo if p in trees]
+    todo = [p for p in todo if p in files]
     seen: set[Path] = set()
     while todo:
         path = todo.pop()
         if path in seen:
             continue
         seen.add(path)
-        if trees[path] is not None:
-            todo += [p for p in _imported(path, trees[path], root) if p in trees and p not in seen]
+        if tree(path) is not None:
+            todo += [p for p in _imported(path, tree(path), root) if p in files and p not in seen]
     return sorted(seen, key=lambda p: p.relative_to(root).as_posix())
 
 

@@ -1,7 +1,7 @@
 """Closed-form D(q) and h(q, q') = C(q, q') q' + G(q) of a DH arm, as straight-line code.
 
-sympy carries the algorithm of :func:`flexjoint.kernels.mass_bias_flat` (D from the COM
-Jacobians, h from Newton-Euler with zero joint acceleration) through symbols, then
+sympy carries the dynamics through symbols (D from the COM Jacobians, h from Newton-Euler with
+zero joint acceleration, as :func:`flexjoint.kernels.mass_bias_flat` computes h), then
 common-subexpression elimination turns the result into a few hundred assignments. The
 parameters stay symbols read from the packed arm (:func:`flexjoint.kernels.pack_arm`), so one
 piece of code serves every arm with the same *pattern*: which packed entries are zero (and which

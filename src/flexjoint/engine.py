@@ -18,15 +18,30 @@ def _noise_table(noise, steps: int, hold: int, n: int) -> np.ndarray:
     return np.array([noise.sample(k) for k in range(count)]).reshape(count, 4 * n)
 
 
-def _module(p: Plan, pf: np.ndarray):
-    """(module, variant) for plan ``p``: specialised code where :func:`specialised.variant` says,
-    else general code."""
-    key = specialised.structure(p, "specialised", pf)
-    choice = specialised.variant(p, pf, key)
-    module = specialised.module_for(p, choice, pf, key if choice == "specialised" else None)
-    if module is None and choice != "general":
-        choice, module = "general", specialised.module_for(p, "general", pf)
-    return module, choice
+def _lanes(module, choice: str) -> bool:
+    # C runs every batch in lanes, numba those of specialised code; in lanes whatever the group's
+    # size (a short group repeats a run), so a row does not depend on how a sweep was cut into chunks
+    return hasattr(module, "_batch_lanes") and (choice == "specialised" or not hasattr(module, "_batch"))
+
+
+def _call(p: Plan, pf: np.ndarray, run):
+    """``run(module, variant)`` on the code of plan ``p`` (:func:`specialised.code`); returns
+    (its result, module, variant), or None if no code could be generated (an unwritable cache).
+    C that fails to compile is reported once and its structure runs on numba instead."""
+    from .specialised.cmodule import CompileError
+
+    while True:
+        module, choice, key = specialised.code(p, pf)
+        if module is None:
+            return None
+        try:
+            return run(module, choice), module, choice
+        except CompileError as exc:
+            import warnings
+
+            warnings.warn(f"flexjoint: {exc}; this structure runs on numba instead (FLEXJOINT_BACKEND=numba "
+                          "avoids the C compiler)", RuntimeWarning, stacklevel=3)
+            specialised.discard(key)
 
 
 def run_single(p: Plan, s0, dt, steps, every, hold, max_state, noise, tau_max):
@@ -34,25 +49,30 @@ def run_single(p: Plan, s0, dt, steps, every, hold, max_state, noise, tau_max):
     "specialised" or "general"), or None if no code could be generated (an unwritable cache)."""
     n = p.n
     pf = specialised.with_tau_max(p, tau_max)
-    module, choice = _module(p, pf)
-    if module is None:
-        return None
     n_out = steps // every + 1
     m = s0.size
     ts, ss, us = np.empty(n_out), np.empty((n_out, m)), np.empty((n_out, n))
     qr, dqr = np.empty((n_out, n)), np.empty((n_out, n))
-    loop = specialised.compiled(module, "_loop", "the closed loop")
-    k_out, k, status, peak = loop(np.ascontiguousarray(s0, dtype=float), dt, steps, every, hold, max_state,
-                                  _noise_table(noise, steps, hold, n), module.extend(pf), True, ts, ss, us, qr,
-                                  dqr, np.zeros(acc_size(n)))
+    table = _noise_table(noise, steps, hold, n)
+    s0 = np.ascontiguousarray(s0, dtype=float)
+
+    def run(module, choice):
+        loop = specialised.compiled(module, "_loop", "the closed loop")
+        return loop(s0, dt, steps, every, hold, max_state, table, module.extend(pf), True, ts, ss, us, qr, dqr,
+                    np.zeros(acc_size(n)))
+
+    out = _call(p, pf, run)
+    if out is None:
+        return None
+    (k_out, k, status, peak), _, choice = out
     return ts[:k_out], ss[:k_out], us[:k_out], qr[:k_out], dqr[:k_out], k, status, peak, choice
 
 
 def run_batch(plans: list[Plan], pfs: np.ndarray, s0s, dt, steps, every, hold, max_state):
     """Runs of one structure (``plans`` share :meth:`Plan.identity`; rows ``pfs`` their
     parameters with torque limits set), in parallel threads or SIMD lanes; returns (accs (B,
-    4 + 4n), ends (B, 4), per row the code that ran: "general", "specialised" or
-    "specialised-lanes")."""
+    4 + 4n), ends (B, 4), per row the code that ran: "general" or "specialised", with "-lanes"
+    where it ran in SIMD lanes)."""
     n = plans[0].n
     s0s = np.ascontiguousarray(s0s, dtype=float)
     pfs = np.ascontiguousarray(pfs, dtype=float)
@@ -61,23 +81,24 @@ def run_batch(plans: list[Plan], pfs: np.ndarray, s0s, dt, steps, every, hold, m
     codes = ["general"] * s0s.shape[0]
     groups: dict = {}
     for b in range(s0s.shape[0]):
-        key = specialised.structure(plans[b], "specialised", pfs[b])
-        groups.setdefault(key, []).append(b)
-    for key, rows in groups.items():
-        module, choice = _module(plans[rows[0]], pfs[rows[0]])
-        if module is None:
-            raise RuntimeError("no compiled code could be generated (see the warning above)")
+        groups.setdefault(specialised.code_key(plans[b], pfs[b]), []).append(b)
+    for rows in groups.values():
         acc, end = accs[rows], ends[rows]
-        if choice == "specialised":  # in lanes whatever the group's size (a short group repeats a run), so
-            # a row does not depend on how a sweep was cut into chunks
-            lanes = specialised.compiled(module, "_batch_lanes", "the batch in SIMD lanes")
-            lanes(s0s[rows], dt, steps, every, hold, max_state, module.extend(pfs[rows]), acc, end)
-            label = "specialised-lanes"
-        else:
+
+        def run(module, choice):
+            extended = module.extend(pfs[rows])
+            if _lanes(module, choice):
+                lanes = specialised.compiled(module, "_batch_lanes", "the batch in SIMD lanes")
+                lanes(s0s[rows], dt, steps, every, hold, max_state, extended, acc, end)
+                return choice + "-lanes"
             batch = specialised.compiled(module, "_batch", "the batch")
-            batch(s0s[rows], dt, steps, every, hold, max_state, np.zeros((1, 4 * n)), module.extend(pfs[rows]), acc, end)
-            label = choice
+            batch(s0s[rows], dt, steps, every, hold, max_state, np.zeros((1, 4 * n)), extended, acc, end)
+            return choice
+
+        out = _call(plans[rows[0]], pfs[rows[0]], run)
+        if out is None:
+            raise RuntimeError("no compiled code could be generated (see the warning above)")
         for b in rows:
-            codes[b] = label
+            codes[b] = out[0]
         accs[rows], ends[rows] = acc, end
     return accs, ends, codes

@@ -75,7 +75,8 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
     ``w[ho:ho + n]``; ``w[ks:ks + workspace_size(n)]`` is scratch. Flat arrays and offsets keep
     a call cheap inside the compiled loop (each array argument costs a reference count).
 
-    D comes from the COM Jacobians, h from recursive Newton-Euler with zero acceleration.
+    D comes from composite rigid bodies (O(n^2)), h from recursive Newton-Euler with zero
+    acceleration.
     """
     # scratch rows of 3: axes z, origins o, COMs, world inertias, rotation, then forces, moments
     zr, orow, pcr, iwr, rrow = ks, ks + 3 * n, ks + 3 * (2 * n + 1), ks + 3 * (3 * n + 1), ks + 3 * (6 * n + 1)
@@ -122,27 +123,47 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
                                                + w[rrow + 9 + 3 * r + 2] * w[rrow + 3 * cc + 2])
     w[orow + 3 * n], w[orow + 3 * n + 1], w[orow + 3 * n + 2] = px, py, pz
 
-    for j in range(n * n):
-        w[mo + j] = 0.0
-    for i in range(n):
-        mi = pf[a + 17 * n + i]
-        ib = iwr + 9 * i
-        pcx, pcy, pcz = w[pcr + 3 * i], w[pcr + 3 * i + 1], w[pcr + 3 * i + 2]
-        for j in range(i + 1):
-            zjx, zjy, zjz = w[zr + 3 * j], w[zr + 3 * j + 1], w[zr + 3 * j + 2]
-            vjx, vjy, vjz = _cross(zjx, zjy, zjz, pcx - w[orow + 3 * j], pcy - w[orow + 3 * j + 1],
-                                   pcz - w[orow + 3 * j + 2])
-            izx = w[ib] * zjx + w[ib + 1] * zjy + w[ib + 2] * zjz
-            izy = w[ib + 3] * zjx + w[ib + 4] * zjy + w[ib + 5] * zjz
-            izz = w[ib + 6] * zjx + w[ib + 7] * zjy + w[ib + 8] * zjz
-            for k in range(j + 1):
-                zkx, zky, zkz = w[zr + 3 * k], w[zr + 3 * k + 1], w[zr + 3 * k + 2]
-                vkx, vky, vkz = _cross(zkx, zky, zkz, pcx - w[orow + 3 * k], pcy - w[orow + 3 * k + 1],
-                                       pcz - w[orow + 3 * k + 2])
-                w[mo + n * j + k] += mi * (vjx * vkx + vjy * vky + vjz * vkz) + zkx * izx + zky * izy + zkz * izz
-    for j in range(n):
+    # D by composite rigid bodies, O(n^2): the links j..n-1 as one body (mass cm, first moment
+    # (chx, chy, chz) and inertia J about the joint origin o_j, base axes), carried from the tip
+    # inwards; joint j turning at unit rate about z_j gives that body the angular momentum
+    # J z_j about o_j and the linear momentum z_j x ch, and D[k, j] (k <= j) is z_k . (its angular
+    # momentum about o_k) = z_k . (J z_j + (o_j - o_k) x (z_j x ch)).
+    cm = chx = chy = chz = 0.0
+    j00 = j01 = j02 = j11 = j12 = j22 = 0.0
+    for j in range(n - 1, -1, -1):
+        ox, oy, oz = w[orow + 3 * j], w[orow + 3 * j + 1], w[orow + 3 * j + 2]
+        if j < n - 1:  # the composite's inertia and first moment moved from o_{j+1} to o_j
+            dx, dy, dz = w[orow + 3 * j + 3] - ox, w[orow + 3 * j + 4] - oy, w[orow + 3 * j + 5] - oz
+            hd2 = 2.0 * (chx * dx + chy * dy + chz * dz)
+            j00 += cm * (dy * dy + dz * dz) + hd2 - 2.0 * chx * dx
+            j11 += cm * (dx * dx + dz * dz) + hd2 - 2.0 * chy * dy
+            j22 += cm * (dx * dx + dy * dy) + hd2 - 2.0 * chz * dz
+            j01 -= cm * dx * dy + chx * dy + dx * chy
+            j02 -= cm * dx * dz + chx * dz + dx * chz
+            j12 -= cm * dy * dz + chy * dz + dy * chz
+            chx, chy, chz = chx + cm * dx, chy + cm * dy, chz + cm * dz
+        mi = pf[a + 17 * n + j]  # link j, its COM at r from o_j
+        rx, ry, rz = w[pcr + 3 * j] - ox, w[pcr + 3 * j + 1] - oy, w[pcr + 3 * j + 2] - oz
+        ib = iwr + 9 * j
+        j00 += w[ib] + mi * (ry * ry + rz * rz)
+        j11 += w[ib + 4] + mi * (rx * rx + rz * rz)
+        j22 += w[ib + 8] + mi * (rx * rx + ry * ry)
+        j01 += w[ib + 1] - mi * rx * ry
+        j02 += w[ib + 2] - mi * rx * rz
+        j12 += w[ib + 5] - mi * ry * rz
+        chx, chy, chz = chx + mi * rx, chy + mi * ry, chz + mi * rz
+        cm += mi
+        zx, zy, zz = w[zr + 3 * j], w[zr + 3 * j + 1], w[zr + 3 * j + 2]
+        lx = j00 * zx + j01 * zy + j02 * zz
+        ly = j01 * zx + j11 * zy + j12 * zz
+        lz = j02 * zx + j12 * zy + j22 * zz
+        px, py, pz = _cross(zx, zy, zz, chx, chy, chz)
+        w[mo + n * j + j] = zx * lx + zy * ly + zz * lz
         for k in range(j):
-            w[mo + n * k + j] = w[mo + n * j + k]
+            tx, ty, tz = _cross(ox - w[orow + 3 * k], oy - w[orow + 3 * k + 1], oz - w[orow + 3 * k + 2], px, py, pz)
+            d = w[zr + 3 * k] * (lx + tx) + w[zr + 3 * k + 1] * (ly + ty) + w[zr + 3 * k + 2] * (lz + tz)
+            w[mo + n * k + j] = d
+            w[mo + n * j + k] = d
 
     # Newton-Euler with zero joint acceleration: forward pass, then the backward force sum.
     wx = wy = wz = 0.0

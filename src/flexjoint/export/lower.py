@@ -111,11 +111,9 @@ def field_names(layout, kinds: list[str], unit: str) -> dict[str, str]:
 
 
 def _prepare_sections(st: dict) -> dict:
-    if st["general"]:
-        return st
     from ..specialised.lanes import vector_exp
 
-    # the scalar compiled code uses the lanes' exp (a run equals its batch row): so does the C
+    # the compiled code uses the lanes' exp everywhere (a run equals its batch row): so does the C
     return {**st, **{k: vector_exp(st[k]) for k in ("state", "ctrl", "given", "plant", "ref_in")}}
 
 

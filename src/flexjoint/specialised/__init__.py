@@ -3,26 +3,33 @@
 A run's pieces (controller parts, reference, conditions, plant) each define their equations once,
 as a law written with NumPy (:mod:`flexjoint.control.law`). :mod:`.assemble` traces them
 (:mod:`.trace`) into the statements of one right-hand side, for a plan's *structure*: its laws,
-its parameter layout (:mod:`.layout`), its state size, and for closed-form code the zero
-patterns of its arms. :mod:`.source` prints a module of them, with the RK4 loop, recorder and
-batch driver of :mod:`flexjoint.fused`, and numba compiles it. Two variants:
+its parameter layout (:mod:`.layout`), its state size, and the zero patterns of its arms. The
+statements are compiled one of two ways (the *backend*, :func:`backend`):
 
-- ``general``: D(q) and h by the compiled Newton-Euler kernel, any arm and any law;
-- ``specialised``: D and h in closed form (:mod:`flexjoint.closed_form`), unrolled, and for
-  batches the same statements over SIMD lanes (:mod:`.lanes`): arms of at most
-  :data:`MAX_JOINTS` joints whose joint frames rotate by signed axis permutations (DH twists
-  multiples of pi/2), laws without Taylor-mode
-  dynamics.
+- ``c``: printed as C (:mod:`.csource`, around the engine of :mod:`.ctemplates`) and compiled by
+  the system C compiler into a shared library, called through ctypes (:mod:`.cmodule`): about a
+  second for a new structure;
+- ``numba``: printed as a Python module (:mod:`.source`, with the templates of
+  :mod:`flexjoint.fused`) that numba compiles: 10-60 s; where there is no C compiler.
 
+Two variants of the dynamics:
+
+- ``specialised``: D and h in closed form (:mod:`flexjoint.closed_form`), unrolled, for arms of
+  at most :data:`MAX_JOINTS` joints whose joint frames rotate by signed axis permutations (DH
+  twists multiples of pi/2), laws without Taylor-mode dynamics;
+- ``general``: any arm; in C the Newton-Euler kernel traced into the statements, its exact zeros
+  and ones folded (:mod:`.inline`; the same roundings as the compiled kernel), for numba calls of
+  the compiled kernel.
+
+C code runs every batch in SIMD lanes (:mod:`.lanes`), numba code those of specialised code.
 Parameters stay data: a module serves every parameter set of its structure, so a batch of
-perturbed variants compiles once. Modules live in :func:`cache_dir`, named by a hash of the
-structure and of flexjoint's sources; numba caches their machine code beside them. The cache
-is imported as code: it must not be writable by others.
+perturbed variants compiles once. Compiled code lives in :func:`cache_dir`, named by a hash of
+what it is made of (:mod:`.store`); the cache is imported and loaded as code: it must not be
+writable by others.
 """
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import os
 import sys
@@ -33,23 +40,13 @@ import numpy as np
 
 from .assemble import Plan, plan, statements, with_tau_max  # noqa: F401  (the package's surface)
 from .lanes import LANES  # noqa: F401  (engine.run_batch reads it here)
+from .store import cache_dir, notice  # noqa: F401
 
 #: Largest arm specialised: generating the closed form costs about 1 s at 3 joints, 20 s at 4.
 MAX_JOINTS = 3
-_FORMAT = 7  # bump when the generated code changes in a way the hashed sources do not show
+_FORMAT = 8  # bump when the generated numba code changes in a way its text and stamp do not show
 _loaded: dict = {}
 _failed: set = set()
-_noticed: set = set()
-
-
-def cache_dir() -> Path:
-    """Where generated modules go: ``$FLEXJOINT_CACHE_DIR``, else ``$XDG_CACHE_HOME/flexjoint``,
-    else ``~/.cache/flexjoint``; a ``specialised`` folder inside."""
-    base = os.environ.get("FLEXJOINT_CACHE_DIR")
-    if not base:
-        base = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
-                            "flexjoint")
-    return Path(base) / "specialised"
 
 
 def mode() -> str:
@@ -60,6 +57,26 @@ def mode() -> str:
         from ..errors import InputError
 
         raise InputError("FLEXJOINT_SPECIALISE", f"must be auto, always or never, got {value!r}")
+    return value
+
+
+def backend() -> str:
+    """``$FLEXJOINT_BACKEND``: ``auto`` (the default: ``c`` where a C compiler is found, else
+    ``numba``), ``c`` or ``numba``."""
+    from .cmodule import available
+
+    value = os.environ.get("FLEXJOINT_BACKEND", "auto").strip().lower() or "auto"
+    if value not in ("auto", "c", "numba"):
+        from ..errors import InputError
+
+        raise InputError("FLEXJOINT_BACKEND", f"must be auto, c or numba, got {value!r}")
+    if value == "c" and not available():
+        from ..errors import InputError
+
+        raise InputError("FLEXJOINT_BACKEND", "is c, but no C compiler (cc, gcc or clang, or $CC) was found; "
+                                              "install one or set FLEXJOINT_BACKEND=numba")
+    if value == "auto":
+        return "c" if available() else "numba"
     return value
 
 
@@ -83,30 +100,6 @@ def structure(p: Plan, variant: str, pf: np.ndarray | None = None) -> tuple | No
     return ("specialised", p.identity(), patterns)
 
 
-def _generator_hash() -> str:
-    here = Path(__file__).parent
-    digest = hashlib.sha256()
-    for path in [here.parent / "closed_form.py", here.parent / "fused.py", *sorted(here.glob("*.py"))]:
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
-
-
-#: The generator's own sources as this process imported them (read once, at import).
-_GENERATOR = _generator_hash()
-
-
-def _stamp() -> str:
-    """The sources generated code depends on: the generator and the compiled flexjoint code
-    it calls (:func:`flexjoint._numba_cache.source_stamp`, once per process)."""
-    from .._numba_cache import PACKAGE_DIR, _process_stamp
-
-    return hashlib.sha256((_process_stamp(PACKAGE_DIR) + _GENERATOR).encode()).hexdigest()
-
-
-def _name(key: tuple) -> str:
-    return "flexjoint_specialised_" + hashlib.sha256(repr((_FORMAT, _stamp(), key)).encode()).hexdigest()[:20]
-
-
 def variant(p: Plan, pf: np.ndarray | None = None, key: tuple | None = None) -> str:
     """Which code runs plan ``p``: ``"specialised"`` wherever it can serve the structure (unless
     ``FLEXJOINT_SPECIALISE=never``), else ``"general"``. The choice depends on the structure
@@ -118,15 +111,34 @@ def variant(p: Plan, pf: np.ndarray | None = None, key: tuple | None = None) -> 
     return "specialised"
 
 
-def notice(text: str) -> None:
-    """One line on stderr before a compilation a user waits for (once per process and module)."""
-    if text not in _noticed:
-        _noticed.add(text)
-        print(f"flexjoint: {text}", file=sys.stderr, flush=True)
+def code_key(p: Plan, pf: np.ndarray | None = None) -> tuple:
+    """(backend, variant, structure) of the code that runs plan ``p`` with parameters ``pf``:
+    rows of a batch with equal keys share their code. C general code depends on which entries of
+    the arms are exactly 0 or +-1 too (:meth:`Plan.exact_patterns`). C that failed to compile (:func:`discard`) leaves the same variant to numba."""
+    spec = structure(p, "specialised", pf)
+    c = backend() == "c"
+    if variant(p, pf, spec) == "specialised":
+        key = ("c", "specialised", spec)
+        return key if c and key not in _failed else ("numba", "specialised", spec)
+    key = ("c", "general", ("general-c", p.identity(), p.exact_patterns(pf)))
+    return key if c and key not in _failed else ("numba", "general", structure(p, "general", pf))
+
+
+def _stamp() -> str:
+    """The sources numba-generated code runs besides its own text: the compiled flexjoint
+    modules it imports (fused, jets, kernels) and what they import
+    (:func:`flexjoint._numba_cache.source_stamp`, once per process)."""
+    from .._numba_cache import PACKAGE_DIR, _process_stamp
+
+    return _process_stamp(PACKAGE_DIR)
 
 
 def needs_compile(module, function: str) -> bool:
-    """Whether numba has no cached machine code of ``module.function`` yet."""
+    """Whether ``module.function`` has no compiled code yet (numba: none cached)."""
+    from .cmodule import CModule
+
+    if isinstance(module, CModule):
+        return not module.ready(function)
     folder = Path(module.__file__).parent / "__pycache__"
     return not any(folder.glob(f"{module.__name__}.{function}-*.nbi"))
 
@@ -135,11 +147,14 @@ _ready: set = set()
 
 
 def compiled(module, function: str, what: str):
-    """``module.function``, announcing its compilation first if numba has no cache of it."""
+    """``module.function``, announcing its compilation first if it has no compiled code yet (C
+    code announces itself as it compiles, with an estimate of how long)."""
     key = (module.__name__, function)
     if key not in _ready:
-        if needs_compile(module, function):
-            notice(f"compiling {what} ({module.CODE} code, {function}; first run only)")
+        if not hasattr(module, "ready") and needs_compile(module, function):
+            estimate = "10-20 s" if function == "_loop" else "15-30 s"
+            notice(f"compiling {what} ({module.CODE} code, numba, {function}, {module.LINES} lines: about {estimate}; "
+                   "first run only)")
         _ready.add(key)
     return getattr(module, function)
 
@@ -169,42 +184,113 @@ def check(p: Plan) -> None:
     _checked.add(key)
 
 
-def module_for(p: Plan, variant_: str, pf: np.ndarray | None = None, key: tuple | None = None):
-    """The compiled module of plan ``p``'s structure for ``variant_`` (generated, written and
-    imported on first use), or None if the variant cannot serve it or the cache cannot be
-    written."""
-    from .context import NotSpecialisable
-    from .source import source
-    from .trace import TraceError
+def _laws(p: Plan) -> str:
+    return " + ".join(getattr(cp.law, "__qualname__", "?") for cp in p.parts)
 
+
+def module_for(p: Plan, variant_: str, pf: np.ndarray | None = None, key: tuple | None = None):
+    """The compiled module of plan ``p``'s structure for ``variant_`` on the numba backend
+    (generated, written and imported on first use), or None if the variant cannot serve it or the
+    cache cannot be written. :func:`code` chooses the backend."""
     key = structure(p, variant_, pf) if key is None else key
     if key is None:
         return None
+    return _module(p, ("numba", variant_, key), pf)
+
+
+def code(p: Plan, pf: np.ndarray | None = None):
+    """(module, variant, key) of the code that runs plan ``p`` (:func:`code_key`); where the chosen
+    code cannot be made (a law the closed form or C cannot serve), the next choice. The module is
+    None if no code can be written (an unwritable cache)."""
+    tried = set()
+    while True:
+        key = code_key(p, pf)
+        module = None if key in tried else _module(p, key, pf)
+        if module is not None or key in _loaded or key in tried:
+            return module, key[1], key
+        tried.add(key)
+
+
+def name(p: Plan, backend_: str, variant_: str, pf: np.ndarray | None = None) -> str | None:
+    """The name of plan ``p``'s code on ``backend_`` for ``variant_`` (its text is generated and
+    written, nothing is compiled), or None where the variant cannot serve the plan."""
+    spec = structure(p, variant_, pf)
+    if spec is None:
+        return None
+    if backend_ == "c" and variant_ == "general":
+        spec = ("general-c", p.identity(), p.exact_patterns(pf))
+    module = _module(p, (backend_, variant_, spec), pf)
+    return None if module is None else module.__name__
+
+
+def discard(key: tuple) -> None:
+    """Never use the code of ``key`` again in this process (its C failed to compile)."""
+    _failed.add(key)
+    _loaded.pop(key, None)
+
+
+def _module(p: Plan, key: tuple, pf):
+    from .context import NotSpecialisable
+    from .trace import TraceError
+
     if key in _loaded:
         return _loaded[key]
-    name = _name(key)
-    path = cache_dir() / f"{name}.py"
-    try:
-        if not path.exists():
-            from ..atomic import write_text_atomic
+    back, variant_, structure_ = key
+    dynamics = None
+    if back == "c" and variant_ == "general":
+        from .inline import InlineKernel
 
-            try:
-                st = statements(p, variant_, pf)
-            except NotSpecialisable:
-                _failed.add(key)
-                return None
-            except TraceError as exc:
-                raise _input_error(exc) from None
-            laws = " + ".join(getattr(cp.law, "__qualname__", "?") for cp in p.parts)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_text_atomic(path, source(st, f"structure: {variant_}, n = {p.n}, laws {laws}", _stamp()))
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
+        offsets = [p.layout.offset(a) for a in p.arms]
+        patterns = dict(zip(offsets, structure_[2]))
+        dynamics = lambda tr, n: InlineKernel(tr, n, patterns)  # noqa: E731
+    try:
+        st = statements(p, "general" if back == "numba" and variant_ == "general" else variant_, pf,
+                        dynamics=dynamics)
+    except NotSpecialisable:  # a law the closed form cannot serve: general code, on any backend
+        _failed.add(structure_ if variant_ == "specialised" else key)
+        return None
+    except TraceError as exc:
+        raise _input_error(exc) from None
+    description = f"structure: {variant_}, n = {p.n}, laws {_laws(p)}"
+    try:
+        module = _c_module(st, variant_, description, p) if back == "c" else _numba_module(st, variant_, description)
     except OSError as exc:
-        warnings.warn(f"flexjoint: cannot write compiled code to {path.parent} ({exc}); set "
-                      "FLEXJOINT_CACHE_DIR to a writable folder.", RuntimeWarning, stacklevel=2)
+        warnings.warn(f"flexjoint: cannot write compiled code to {cache_dir()} ({exc}); set "
+                      "FLEXJOINT_CACHE_DIR to a writable folder.", RuntimeWarning, stacklevel=3)
         module = None
     _loaded[key] = module
+    return module
+
+
+def _c_module(st: dict, variant_: str, description: str, p: Plan):
+    from . import csource
+    from .cmodule import CModule
+    from .store import digest
+
+    units = {"_loop": csource.scalar(st, description), "_batch_lanes": csource.lanes(st, description)}
+    name = "flexjoint_c_" + digest(units["_loop"], units["_batch_lanes"])[:20]
+    cache_dir().mkdir(parents=True, exist_ok=True)
+    return CModule(name, variant_, st, units, f"{_laws(p)} ({variant_} code, n = {p.n})")
+
+
+def _numba_module(st: dict, variant_: str, description: str):
+    from ..atomic import write_text_atomic
+    from .source import source
+    from .store import digest
+
+    stamp = _stamp()
+    text = source(st, description, stamp)
+    name = "flexjoint_specialised_" + digest(repr(_FORMAT), stamp, text)[:20]
+    path = cache_dir() / f"{name}.py"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, text)
+    known = sys.modules.get(name)
+    if known is not None and getattr(known, "__file__", None) == str(path):
+        return known
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    module.LINES = text.count("\n")
     return module

@@ -67,6 +67,14 @@ class Plan:
         size = arm_block(self.n)
         return tuple(pattern(pf[self.layout.offset(a):self.layout.offset(a) + size], self.n) for a in self.arms)
 
+    def exact_patterns(self, pf: np.ndarray | None = None) -> tuple:
+        """Per arm block, each entry that is exactly 0, 1 or -1 as that number, the others None:
+        what general code may fold without changing a single rounding (nothing is snapped)."""
+        pf = self.pf if pf is None else pf
+        size = arm_block(self.n)
+        return tuple(tuple(float(v) if v in (0.0, 1.0, -1.0) else None
+                           for v in pf[self.layout.offset(a):self.layout.offset(a) + size].tolist()) for a in self.arms)
+
     def identity(self) -> tuple:
         """The structure apart from the arms' zero patterns: laws, layout, state, conditions."""
         return self._identity

@@ -10,7 +10,8 @@ provider:
   (:func:`flexjoint.kernels.mass_bias_flat`) and of the Taylor-mode kernel
   (:func:`flexjoint.jets.rnea_jet_kernel`), for any arm;
 - :class:`ClosedFormDynamics`: D and h as closed-form statements (:mod:`flexjoint.closed_form`,
-  printed by :func:`.rhs.dynamics`), with their structural zeros as literal zeros.
+  printed by :func:`.rhs.dynamics` and kept on disk by :func:`.rhs.text`), with their structural
+  zeros as literal zeros.
 
 Both remember a call by its arguments, so the plant and a controller on the same arm and the
 same measured state share one evaluation.
@@ -24,7 +25,7 @@ import numpy as np
 
 from ..kernels import offset_slot
 from ..model import ELECTRIC
-from .rhs import coefficients, dynamics
+from .rhs import text
 from .trace import Sym, Traced, TraceError, Tracer, atom, sqrt, traced_array
 
 
@@ -155,13 +156,11 @@ class ClosedFormDynamics:
         self._coefficients: dict[int, tuple] = {}
 
     def _form(self, arm_offset: int):
-        from ..closed_form import closed_form
-
         if arm_offset not in self._coefficients:
-            cf = closed_form(self.patterns[arm_offset], self.n)
+            cf = text(self.patterns[arm_offset], self.n)
             k0 = self.tracer.first_slot + self.tracer.slots
-            self.tracer.slots += len(cf.coefficients)
-            self.tracer.setup.extend(coefficients(cf, arm_offset, k0))
+            self.tracer.slots += cf.count
+            self.tracer.setup.extend(cf.coefficients(arm_offset, k0))
             self._coefficients[arm_offset] = (cf, k0)
         return self._coefficients[arm_offset]
 
@@ -175,7 +174,7 @@ class ClosedFormDynamics:
         pattern = self.patterns[arm_offset]
         slots = [offset_slot(n, i) for i in range(n)]
         offsets = [None if pattern[k] == 0 else f"pf[{arm_offset + k}]" for k in slots]
-        lines, zeros = dynamics(cf, prefix, list(key[2]), None if dq is None else list(key[3]), k0, offsets, True)
+        lines, zeros = cf.dynamics(prefix, list(key[2]), None if dq is None else list(key[3]), k0, offsets)
         tr.raw(lines)
         d = np.empty((n, n), dtype=object)
         for r in range(n):

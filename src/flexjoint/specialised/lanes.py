@@ -124,8 +124,10 @@ def _store(line: str, lay: Layout) -> str:
     return f"G[{base + int(m.group(2)) * LANES} + l] = {_lane(m.group(3), lay)}"
 
 
-def function(name: str, lines: list[str], lay: Layout) -> list[str]:
-    """``def name(t, G)``: ``lines`` (statements of :mod:`.rhs`) for every lane, segment by segment."""
+def segments(lines: list[str], lay: Layout) -> list[tuple[list[str], list[str], list[str]]]:
+    """``lines`` (with the lanes' exp) cut into segments of arithmetic and of calls: per segment
+    (the names it reads from earlier segments, its lines, the names later segments read), each
+    crossing name given a slot of ``lay``."""
     segs = _segments(vector_exp(lines))
     defined_in: list[set[str]] = []
     read_in: list[set[str]] = []
@@ -138,11 +140,21 @@ def function(name: str, lines: list[str], lay: Layout) -> list[str]:
                 defs.add(target)
         defined_in.append(defs)
         read_in.append(reads)
-    out = ['@njit(cache=True, error_model="numpy")', f"def {name}(t, G):"]
+    out = []
     for k, (_, seg) in enumerate(segs):
         live_in = sorted(v for v in read_in[k] if any(v in d for d in defined_in[:k]))
         later = set().union(*read_in[k + 1:]) if k + 1 < len(segs) else set()
         live_out = sorted(v for v in defined_in[k] if v in later)
+        for v in live_in + live_out:
+            lay.slot(v)
+        out.append((live_in, seg, live_out))
+    return out
+
+
+def function(name: str, lines: list[str], lay: Layout) -> list[str]:
+    """``def name(t, G)``: ``lines`` (statements of :mod:`.rhs`) for every lane, segment by segment."""
+    out = ['@njit(cache=True, error_model="numpy")', f"def {name}(t, G):"]
+    for live_in, seg, live_out in segments(lines, lay):
         out.append(f"    for l in range({LANES}):")
         out += [f"        {v} = G[{lay.slot(v)} + l]" for v in live_in]
         for line in seg:

@@ -4,10 +4,18 @@
 ``name = expression`` (calls of ``math.cos`` and ``math.sin`` on lines of their own, as
 :mod:`.lanes` expects), reading the closed form's coefficients from ``pf``;
 :func:`coefficients` prints the lines that compute those coefficients once per parameter set.
-:class:`flexjoint.specialised.context.ClosedFormDynamics` serves them to the traced laws.
+:class:`flexjoint.specialised.context.ClosedFormDynamics` serves them to the traced laws through
+:func:`text`, which keeps both on disk: sympy takes about a second for the paper's arm (more under
+load), and a new law on a known arm should not pay it again.
 """
 
 from __future__ import annotations
+
+import functools
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
 
 
 def _printer():
@@ -70,4 +78,105 @@ def coefficients(cf, a: int, k0: int) -> list[str]:
     return lines + [f"pf[{k0 + j}] = {pr.doprint(e)}" for j, e in enumerate(reduced)]
 
 
-__all__ = ["coefficients", "dynamics"]
+# placeholders of the stored text: the prefix, q_i, q'_i and offset_i names, and two slot bases
+_PREFIX, _Q, _DQ, _OFF = "ZZP", "ZZQ{}_", "ZZD{}_", "ZZO{}_"
+_K0, _ARM = 10 ** 7, 2 * 10 ** 7
+_SLOT = re.compile(r"\bpf\[(\d+)\]")
+_NAMES = re.compile(r"\bZZ([QDO])(\d+)_")
+
+
+@dataclass(frozen=True)
+class Text:
+    """The printed closed form of one arm pattern, with placeholders (see :func:`text`)."""
+
+    n: int
+    count: int  # coefficient slots
+    coefficient_lines: tuple
+    dynamics_lines: dict  # "dq" or "static" -> (lines, zero D names)
+
+    def coefficients(self, a: int, k0: int) -> list[str]:
+        """:func:`coefficients` for the arm at pf[a:], slots from k0."""
+        return [_SLOT.sub(lambda m: f"pf[{_slot(int(m.group(1)), a, k0)}]", line) for line in self.coefficient_lines]
+
+    def dynamics(self, prefix: str, q: list[str], dq: list[str] | None, k0: int, offsets: list) -> tuple[list, set]:
+        """:func:`dynamics` with D wanted."""
+        lines, zeros = self.dynamics_lines["static" if dq is None else "dq"]
+        names = {"Q": q, "D": dq, "O": offsets}
+
+        def fill(line: str) -> str:
+            line = _SLOT.sub(lambda m: f"pf[{_slot(int(m.group(1)), 0, k0)}]", line)
+            return _NAMES.sub(lambda m: names[m.group(1)][int(m.group(2))], line).replace(_PREFIX, prefix)
+
+        return [fill(line) for line in lines], {z.replace(_PREFIX, prefix) for z in zeros}
+
+
+def _slot(k: int, a: int, k0: int) -> int:
+    return a + k - _ARM if k >= _ARM else (k0 + k - _K0 if k >= _K0 else k)
+
+
+@functools.lru_cache(maxsize=None)
+def _generator() -> str:
+    from importlib.metadata import version  # not sympy itself: importing it takes about a second
+
+    from .store import digest
+
+    here = Path(__file__)
+    return digest(version("sympy"), here.read_bytes(), (here.parent.parent / "closed_form.py").read_bytes())
+
+
+@functools.lru_cache(maxsize=32)
+def text(key: tuple, n: int) -> Text:
+    """The closed form of arm pattern ``key`` printed once, with placeholders for the names a
+    dynamics call uses; kept in the cache folder (``closed-form-<hash>.json``, named by the
+    pattern, sympy's version and the sources of this module and :mod:`flexjoint.closed_form`)."""
+    from .store import building, cache_dir, digest
+
+    path = cache_dir() / f"closed-form-{digest(_generator(), repr((key, n)))[:24]}.json"
+    loaded = _load(path, n)
+    if loaded is not None:
+        return loaded
+    try:
+        with building(path) as missing:
+            loaded = None if missing else _load(path, n)
+            if loaded is None:
+                loaded = _make(key, n)
+                _save(path, loaded)
+    except OSError:  # an unwritable cache: print it for this process only
+        loaded = _make(key, n)
+    return loaded
+
+
+def _make(key: tuple, n: int) -> Text:
+    from ..closed_form import closed_form
+    from .store import notice
+
+    notice(f"deriving the closed-form dynamics of a {n}-joint arm (sympy, about {'1-5' if n > 2 else '1'} s; "
+           "first use of this arm's pattern only)")
+    cf = closed_form(key, n)
+    offsets = [None if key[16 * n + i] == 0 else _OFF.format(i) for i in range(n)]
+    q = [_Q.format(i) for i in range(n)]
+    out = {}
+    for kind, dq in (("dq", [_DQ.format(i) for i in range(n)]), ("static", None)):
+        lines, zeros = dynamics(cf, _PREFIX, q, dq, _K0, offsets, True)
+        out[kind] = (tuple(lines), frozenset(zeros))
+    return Text(n, len(cf.coefficients), tuple(coefficients(cf, _ARM, _K0)), out)
+
+
+def _load(path: Path, n: int) -> Text | None:
+    try:
+        data = json.loads(path.read_text())
+        return Text(n, data["count"], tuple(data["coefficients"]),
+                    {k: (tuple(v["lines"]), frozenset(v["zeros"])) for k, v in data["dynamics"].items()})
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _save(path: Path, t: Text) -> None:
+    from ..atomic import write_text_atomic
+
+    data = {"count": t.count, "coefficients": list(t.coefficient_lines),
+            "dynamics": {k: {"lines": list(v[0]), "zeros": sorted(v[1])} for k, v in t.dynamics_lines.items()}}
+    write_text_atomic(path, json.dumps(data))
+
+
+__all__ = ["Text", "coefficients", "dynamics", "text"]

@@ -28,8 +28,9 @@ def source(st: dict, description: str, stamp: str) -> str:
     """The Python source of the module of statements ``st`` (:func:`.assemble.statements`);
     ``description`` and ``stamp`` (the hash of the flexjoint sources) go into its docstring."""
     n, general = st["n"], st["general"]
-    if not general:  # the lanes' exp in the scalar code too: a run alone equals its batch row, to the bit
-        st = {**st, **{k: vector_exp(st[k]) for k in ("state", "ctrl", "given", "out", "plant")}}
+    # the lanes' exp in all generated code: a run alone equals its batch row (C runs every batch
+    # in lanes), and the numba and C forms give the same bits
+    st = {**st, **{k: vector_exp(st[k]) for k in ("state", "ctrl", "given", "out", "plant")}}
     head = [
         '"""flexjoint generated closed loop (flexjoint.specialised; do not edit).',
         "",
