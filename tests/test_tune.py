@@ -88,7 +88,7 @@ def test_extending_and_resuming_give_the_study_run_at_once(tmp_path):
     assert again.runs == 0  # nothing left to run
     more = tune("paper-sim1", tmp_path / "part", PARAMS, 16, seed=5, sets=SHORT, batch=4)
     assert _trials(more) == _trials(whole) and more.best_value == whole.best_value
-    with pytest.raises(InputError, match="holds a study with another seed"):
+    with pytest.raises(InputError, match="holds a study with a different seed"):
         tune("paper-sim1", tmp_path / "part", PARAMS, 16, seed=6, sets=SHORT, batch=4)
 
 

@@ -133,5 +133,5 @@ def check_record(out: Path, new: dict) -> None:
         raise InputError("--out", f"{path} is not a study record flexjoint wrote; choose another --out") from None
     differ = [k for k in new if old.get(k) != json.loads(json.dumps(new[k]))]
     if differ:
-        raise InputError("--out", f"{out} holds a study with another {', '.join(differ)}; re-run it with the same "
+        raise InputError("--out", f"{out} holds a study with a different {', '.join(differ)}; re-run it with the same "
                                   "options (only --trials may grow), or choose another --out")
