@@ -28,6 +28,7 @@ __all__ = [
     "load_scenario", "list_scenarios", "Scenario", "SimulationResult", "RK4", "Adaptive", "Link",
     "RigidArm", "Drive", "FlexibleArm", "Cubic", "Quintic", "Septic",
     "Sinusoid", "make_reference", "FlexjointError", "InputError", "build", "Joint", "modified_dh", "load_urdf",
+    "Fourier", "identify", "excite",
 ]
 
 #: Public name -> the submodule (relative) it comes from; names absent here are submodules.
@@ -38,7 +39,8 @@ _ORIGIN = {
     "Drive": ".model", "FlexibleArm": ".model", "Link": ".model", "RigidArm": ".model", "Joint": ".model",
     "modified_dh": ".model", "load_urdf": ".urdf",
     "Cubic": ".reference", "Quintic": ".reference", "Septic": ".reference", "Sinusoid": ".reference",
-    "make_reference": ".reference",
+    "make_reference": ".reference", "Fourier": ".reference",
+    "identify": ".identification", "excite": ".identification",
     "SimulationResult": ".results",
     "Scenario": ".scenario", "list_scenarios": ".scenario", "load_scenario": ".scenario",
     "RK4": ".simulate", "Adaptive": ".simulate", "simulate_closed_loop": ".simulate",

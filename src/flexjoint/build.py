@@ -110,7 +110,8 @@ def build(scenario):
     rigid = _rigid_arm(scenario)
     d = scenario.drive
     nominal = FlexibleArm(rigid, Drive(r=_gear_ratio(scenario, rigid), J=d.J, B=d.B, K=d.K, n=rigid.n,
-                                       R=d.R, L=d.L, kb=d.kb, km=d.km))
+                                       R=d.R, L=d.L, kb=d.kb, km=d.km, Fc=d.Fc,
+                                       friction_velocity=d.friction_velocity))
     n = rigid.n
     p = scenario.payload
     arm = FlexibleArm(rigid.with_payload(p.mass, p.com, p.inertia), nominal.drive) if p.mass > 0 else nominal

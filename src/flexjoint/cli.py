@@ -344,5 +344,94 @@ def sweep_summary_cmd(out, metrics, by) -> None:
     click.echo(f"written: {Path(out) / 'summary.md'}, {Path(out) / 'summary.json'}")
 
 
+@main.command(epilog="""\b
+Examples:
+  flexjoint identify runs/excite --out id                     # a flexjoint run folder (its scenario.toml)
+  flexjoint identify log.parquet --scenario arm.toml --out id --friction coulomb --links
+  flexjoint identify log.csv --scenario arm.toml --out id --motor-only
+
+\b
+DATA columns (flexjoint's timeseries.csv names): t, q_i, theta_i, tau_m_i, and dq_i, dtheta_i where
+velocities were measured. Writes DIR/identified.toml and DIR/IDENTIFICATION.md (docs/identification.md).""")
+@click.argument("data", type=click.Path(path_type=Path))
+@click.option("--out", type=_Folder(), required=True, help="Output folder for identified.toml and IDENTIFICATION.md.")
+@click.option("--scenario", "scenario", default=None, metavar="FILE",
+              help="The arm ([arm] and drive.r) [default: DATA/scenario.toml of a run folder].")
+@click.option("--friction", type=click.Choice(["coulomb"]), default=None,
+              help="Also identify motor-side Coulomb friction Fc tanh(theta'/eps).")
+@click.option("--friction-velocity", type=float, default=None, metavar="RAD/S",
+              help="eps of the friction's smooth sign [default: drive.friction_velocity, else 1 % of peak |theta'|].")
+@click.option("--links", is_flag=True, help="Also identify the links' base inertial parameters.")
+@click.option("--motor-only", is_flag=True, help="Motor encoder and torque only: output-error fit.")
+@click.option("--validate", type=float, default=0.3, show_default=True, metavar="FRACTION",
+              help="Hold out the last FRACTION of the log for validation (0: none).")
+@click.option("--window", type=float, default=None, metavar="S",
+              help="Savitzky-Golay window span [default: 0.04 s].")
+@click.option("--cutoff", type=float, default=None, metavar="HZ", help="Parallel low-pass [default: from the window].")
+@click.option("--segment", type=float, default=None, metavar="S", help="Output-error segment [default: 0.25 s].")
+@click.option("--hold", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
+              help="The logged torque between samples in simulations.")
+@click.option("--max-iterations", type=click.IntRange(1), default=30, show_default=True,
+              help="Residual evaluations of the output-error fit.")
+def identify(data, out, scenario, friction, friction_velocity, links, motor_only, validate, window, cutoff, segment,
+             hold, max_iterations) -> None:
+    """Identify K, J, B per joint (and friction, links) from the log DATA (CSV, Parquet or a run folder)."""
+    with _collector_paused():
+        from .identification import identify as run_identify
+        from .identification.derivatives import SPAN
+        from .identification.identify import SEGMENT
+        from .identification.report import write_identification
+
+        result = run_identify(data, scenario, friction=friction, links=links, motor_only=motor_only,
+                              validate=validate, window=SPAN if window is None else window, cutoff=cutoff,
+                              friction_velocity=friction_velocity, segment=SEGMENT if segment is None else segment,
+                              hold=hold, max_iterations=max_iterations)
+        paths = write_identification(result, out)
+    click.echo(result.summary())
+    extra = ""
+    if result.method == "output-error":
+        c = result.cost
+        extra = f"; {c['simulations']} segment simulations ({c['records']:.3g} records), {c['iterations']} Jacobians"
+    click.echo(f"{result.method}: condition number {result.condition_number:.4g}, {result.cost['wall_time']:.2f} s"
+               f"{extra}")
+    for warning in result.warnings:
+        click.echo(f"warning: {warning}")
+    click.echo(f"written: {paths['scenario']}, {paths['report']}")
+
+
+@main.command(epilog="""\b
+Example:
+  flexjoint excite paper-sim1 --out excite.toml --period 10 --harmonics 5 --tau-max 8
+  flexjoint run excite.toml --out runs/excite && flexjoint identify runs/excite --out id""")
+@click.argument("scenario")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The scenario to write (its reference: the excitation).")
+@click.option("--period", type=float, default=10.0, show_default=True, metavar="S", help="Period of the series.")
+@click.option("--harmonics", type=click.IntRange(1, 20), default=5, show_default=True, help="Harmonics per joint.")
+@click.option("--periods", type=click.IntRange(1), default=3, show_default=True,
+              help="Periods the written scenario runs (simulation.t_final).")
+@click.option("--q-range", type=float, default=None, metavar="RAD",
+              help="Largest excursion from the centre on joints without position limits [default: 1 rad].")
+@click.option("--dq-max", type=float, default=None, metavar="RAD/S",
+              help="Joint speed limit where the arm gives none [default: 2 rad/s].")
+@click.option("--tau-max", type=float, default=None, metavar="N M",
+              help="Motor torque limit [default: actuator.tau_max, or the robot file's effort limits times r].")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the random starts.")
+@click.option("--starts", type=click.IntRange(1), default=4, show_default=True, help="Random starts of the optimizer.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scenario value.")
+def excite(scenario, out, period, harmonics, periods, q_range, dq_max, tau_max, seed, starts, sets) -> None:
+    """Choose a Fourier excitation of SCENARIO's arm that minimises the identification regressor's
+    condition number within the joint, speed and torque limits; write a scenario that runs it."""
+    with _collector_paused():
+        from .identification.excite import excite as run_excite
+        from .scenario import load_scenario
+
+        design = run_excite(load_scenario(scenario, _overrides(sets)), period=period, harmonics=harmonics,
+                            periods=periods, q_range=q_range, dq_max=dq_max, tau_max=tau_max, seed=seed, starts=starts)
+        design.write(out)
+    click.echo(design.summary())
+    click.echo(f"written: {out} (run it: flexjoint run {out} --out runs/excite)")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

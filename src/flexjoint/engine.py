@@ -1,6 +1,6 @@
 """Running plans through their generated code: one run with its time series
-(:func:`run_single`), or many runs of one structure keeping only their metrics
-(:func:`run_batch`)."""
+(:func:`run_single`), many runs of one structure keeping only their metrics
+(:func:`run_batch`), or the plant alone played back under given inputs (:func:`run_playback`)."""
 
 from __future__ import annotations
 
@@ -81,3 +81,27 @@ def run_batch(plans: list[Plan], pfs: np.ndarray, s0s, dt, steps, every, hold, m
             codes[b] = label
         accs[rows], ends[rows] = acc, end
     return accs, ends, codes
+
+
+def run_playback(p: Plan, pfs: np.ndarray, s0s, starts, dt: float, sub: int, samples: int, u_table,
+                 linear: bool, cols, max_state: float):
+    """Open-loop runs of plan ``p``'s plant (its controller is not called) under the inputs
+    ``u_table`` (samples x n, ``sub * dt`` apart), in parallel threads: row b from plant state
+    s0s[b] at sample starts[b], with its parameters pfs[b] (:meth:`Plan.pf` layout), for
+    ``samples`` samples. Returns (states (B, samples, len(cols)) of the entries ``cols`` at
+    every sample, ends (B, 2) = samples written and status code, "specialised" or "general")."""
+    pfs = np.ascontiguousarray(np.atleast_2d(pfs), dtype=float)
+    s0s = np.ascontiguousarray(np.atleast_2d(s0s), dtype=float)
+    starts = np.ascontiguousarray(starts, dtype=np.int64)
+    if starts.size and (starts.min() < 0 or starts.max() + samples > len(u_table)):
+        raise ValueError(f"rows run past the input table ({len(u_table)} samples)")
+    module, choice = _module(p, pfs[0])
+    if module is None:
+        raise RuntimeError("no compiled code could be generated (see the warning above)")
+    cols = np.ascontiguousarray(cols, dtype=np.int64)
+    out = np.full((s0s.shape[0], samples, cols.size), np.nan)
+    ends = np.zeros((s0s.shape[0], 2), dtype=np.int64)
+    run = specialised.compiled(module, "_playback", "the open-loop playback")
+    run(s0s, starts, float(dt), int(sub), int(samples),
+        np.ascontiguousarray(u_table, dtype=float), bool(linear), float(max_state), module.extend(pfs), cols, out, ends)
+    return out, ends, choice

@@ -64,7 +64,7 @@ def acc_size(n: int) -> int:
 
 
 #: The templates copied into every generated module (then compiled there), in order.
-TEMPLATES = ("_record", "_loop", "_batch")
+TEMPLATES = ("_record", "_loop", "_batch", "_playback")
 
 
 def _record(k, t, s, u, keep, pf, w, ts, ss, us, qr, dqr, acc):
@@ -236,3 +236,66 @@ def _batch(s0s, dt, steps, every, hold, max_state, noise, pfs, accs, ends):
         ends[b, 0], ends[b, 1], ends[b, 2], ends[b, 3] = k_out, k, status, peak
 
 
+
+
+def _playback(s0s, starts, dt, sub, samples, u_table, linear, max_state, pfs, cols, out, ends):
+    """Open-loop runs b = 0 .. B-1 of the plant alone under a given input, in parallel threads.
+
+    Row b starts from plant state s0s[b] at sample starts[b] of ``u_table`` (one row of inputs
+    per sample, samples ``sub * dt`` apart) and runs ``samples`` samples, ``sub`` RK4 steps of
+    ``dt`` between two; between samples the input is linear in time (``linear``) or held. The
+    state entries ``cols`` at every sample go to out[b, k]; ends[b] = (samples written, status
+    code of :func:`_loop`)."""
+    n = N
+    nx = NX
+    for b in prange(s0s.shape[0]):
+        w_own = np.zeros(WSIZE)
+        s_own = s0s[b].copy()
+        buf = np.zeros((9, nx))  # k1 .. k4, tmp, u given, u out (u's use the first n entries)
+        noise_own = np.zeros((1, 4 * n))
+        w, s, rk, noise = _unmanaged(w_own), _unmanaged(s_own), _unmanaged(buf), _unmanaged(noise_own)
+        pf = _unmanaged(pfs[b])
+        k1, k2, k3, k4, tmp = rk[0], rk[1], rk[2], rk[3], rk[4]
+        u_given, u_out = rk[5, :n], rk[6, :n]
+        status = 0
+        written = 0
+        for k in range(samples):
+            for c in range(cols.size):
+                out[b, k, c] = s[cols[c]]
+            written = k + 1
+            if k == samples - 1:
+                break
+            row = starts[b] + k
+            for j in range(sub):
+                t = (row * sub + j) * dt
+                for stage in range(4):
+                    frac = (j + (0.0 if stage == 0 else (0.5 if stage < 3 else 1.0))) / sub
+                    for i in range(n):
+                        u_given[i] = u_table[row, i]
+                        if linear:
+                            u_given[i] += frac * (u_table[row + 1, i] - u_table[row, i])
+                    if stage == 0:
+                        _rhs(t, s, u_given, True, noise, 0, pf, w, u_out, k1)
+                    else:
+                        kin = k1 if stage == 1 else (k2 if stage == 2 else k3)
+                        kout = k2 if stage == 1 else (k3 if stage == 2 else k4)
+                        h = 0.5 * dt if stage < 3 else dt
+                        for i in range(nx):
+                            tmp[i] = s[i] + h * kin[i]
+                        _rhs(t + h, tmp, u_given, True, noise, 0, pf, w, u_out, kout)
+                top = 0.0
+                for i in range(nx):
+                    v = s[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                    s[i] = v
+                    if not math.isfinite(v):
+                        status = 1
+                    elif abs(v) > top:
+                        top = abs(v)
+                if status == 0 and top > max_state:
+                    status = 2
+                if status:
+                    break
+            if status:
+                break
+        ends[b, 0], ends[b, 1] = written, status
+        _keep_alive(w_own, s_own, buf, noise_own)

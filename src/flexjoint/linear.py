@@ -64,6 +64,8 @@ def matrices(arm: FlexibleArm, q0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     a[dth, q] = np.diag(d.r * d.K / d.J)
     a[dth, th] = -np.diag(d.r**2 * d.K / d.J)
     a[dth, dth] = -np.diag(d.B / d.J)
+    if d.coulomb:  # the smooth sign's slope at rest, Fc / friction_velocity
+        a[dth, dth] -= np.diag(d.Fc / (d.friction_velocity * d.J))
     if not d.electric:
         b[dth] = np.diag(1.0 / d.J)
     elif d.inductive:

@@ -268,6 +268,9 @@ def to_mjcf(arm: FlexibleArm, *, timestep: float, integrator: str = "RK4", v_max
         raise InputError("integrator", f"unknown MuJoCo integrator {integrator!r}; choose one of {list(INTEGRATORS)}")
 
     rigid, drive, n = arm.rigid, arm.drive, arm.n
+    if drive.coulomb:
+        raise InputError("drive.Fc", "MuJoCo has no smooth Coulomb friction (its frictionloss is a hard constraint); "
+                                     "export the drive without drive.Fc and drive.friction_velocity")
     if drive.electric and not np.allclose(drive.km, drive.kb, rtol=1e-12, atol=0):
         raise InputError("drive.km", "MuJoCo's dcmotor has one motor constant (km = kb, as in SI units); this drive "
                                      f"has km = {drive.km.tolist()} and kb = {drive.kb.tolist()}")

@@ -441,6 +441,8 @@ def _per_joint(value, n: int, label: str, positive: bool) -> np.ndarray:
 
 #: The electric drive's circuit parameters (all or none).
 ELECTRIC = ("R", "L", "kb", "km")
+#: The motor-side Coulomb friction Fc tanh(theta' / friction_velocity) (both or none).
+FRICTION = ("Fc", "friction_velocity")
 
 
 @dataclass(frozen=True)
@@ -467,6 +469,10 @@ class Drive:
         circuit, > 0 on every joint makes the current a state), back-EMF constant (V s/rad, > 0)
         and torque constant (N m/A, > 0). All four or none: without them the drive takes motor
         torque, as in the paper; with them it takes the motor voltage v.
+    Fc, friction_velocity : array_like, optional
+        Motor-side Coulomb friction, the torque ``Fc tanh(theta' / friction_velocity)`` (N m,
+        >= 0; rad/s, > 0): a smooth sign, so the model stays an ODE. Both or none (none: no
+        Coulomb friction, as in the paper).
     """
 
     r: np.ndarray
@@ -478,6 +484,8 @@ class Drive:
     L: np.ndarray | None = None
     kb: np.ndarray | None = None
     km: np.ndarray | None = None
+    Fc: np.ndarray | None = None
+    friction_velocity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for attr, positive in (("r", True), ("J", True), ("B", False), ("K", True)):
@@ -493,6 +501,13 @@ class Drive:
         if self.L is not None and np.any(self.L > 0) and np.any(self.L == 0):
             raise InputError("drive.L", "give 0 on every joint (the quasi-static circuit) or > 0 on every joint "
                                         f"(the current as a state), got {self.L.tolist()}")
+        if (self.Fc is None) != (self.friction_velocity is None):
+            missing = "friction_velocity" if self.Fc is not None else "Fc"
+            raise InputError(f"drive.{missing}", "Coulomb friction needs drive.Fc (N m) and drive.friction_velocity "
+                                                 "(rad/s, the speed scale of its smooth sign tanh) together")
+        for attr, positive in (("Fc", False), ("friction_velocity", True)):
+            if getattr(self, attr) is not None:
+                object.__setattr__(self, attr, _per_joint(getattr(self, attr), self.n, f"drive.{attr}", positive))
 
     @property
     def electric(self) -> bool:
@@ -503,6 +518,11 @@ class Drive:
     def inductive(self) -> bool:
         """Whether the motor currents are states (an electric drive with L > 0)."""
         return self.L is not None and bool(np.all(self.L > 0))
+
+    @property
+    def coulomb(self) -> bool:
+        """Whether the drive has motor-side Coulomb friction (``Fc`` given)."""
+        return self.Fc is not None
 
 
 @dataclass(frozen=True)
@@ -530,7 +550,8 @@ class FlexibleArm:
         return self.rigid.n
 
     def with_drive(self, **changes) -> "FlexibleArm":
-        """Return a copy whose drive has some of r, J, B, K (and R, L, kb, km) replaced."""
-        values = {k: getattr(self.drive, k) for k in ("r", "J", "B", "K") + ELECTRIC}
+        """Return a copy whose drive has some of r, J, B, K (and R, L, kb, km, Fc,
+        friction_velocity) replaced."""
+        values = {k: getattr(self.drive, k) for k in ("r", "J", "B", "K") + ELECTRIC + FRICTION}
         values.update(changes)
         return FlexibleArm(self.rigid, Drive(n=self.n, **values))

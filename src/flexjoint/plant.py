@@ -65,7 +65,9 @@ def flexible_dynamics(arm: FlexibleArm, x: np.ndarray, tau_m: np.ndarray,
     """Time derivative of the plant state, eq. (4)-(5).
 
     D(q) q'' + C(q, q') q' + G(q) = K (r theta - q) - phi
-    J theta'' + B theta' + r K (r theta - q) = tau_m
+    J theta'' + B theta' [+ Fc tanh(theta' / friction_velocity)] + r K (r theta - q) = tau_m
+
+    (the Coulomb term only for a drive that has it, :attr:`flexjoint.model.Drive.coulomb`).
 
     Parameters
     ----------
@@ -92,6 +94,8 @@ def flexible_dynamics(arm: FlexibleArm, x: np.ndarray, tau_m: np.ndarray,
         rhs = rhs - tau_ext
     ddq = getattr(terms, "solve", np.linalg.solve)(mass, rhs)
     ddtheta = (motor_torque(arm, x, tau_m) - d.B * dtheta - d.r * spring) / d.J
+    if d.coulomb:
+        ddtheta = ddtheta - d.Fc * np.tanh(dtheta / d.friction_velocity) / d.J
     if d.inductive:
         di = (tau_m - d.R * x[4 * n:5 * n] - d.kb * dtheta) / d.L
         return np.concatenate((dq, ddq, dtheta, ddtheta, di))
@@ -104,6 +108,12 @@ def current_law(i, v, dtheta, circuit):
     return i if i is not None else (v - circuit.kb * dtheta) / circuit.R
 
 
+def friction_law(dtheta, friction):
+    """Motor-side Coulomb friction with a smooth sign, ``Fc tanh(theta' / friction_velocity)``
+    (traced; the plant's term, and the identification's regressor column with Fc = 1)."""
+    return friction.Fc * np.tanh(dtheta / friction.friction_velocity)
+
+
 def plant_law(x, u, phi, plant):
     """Eq. (4)-(5) for the compiled loops, on the state views ``x`` (q, dq, theta, dtheta, and the
     currents i of an inductive drive), the input u (motor torque, or voltage for an electric
@@ -113,10 +123,13 @@ def plant_law(x, u, phi, plant):
     mass, bias = plant.mass_bias(x.q, x.dq)
     spring = plant.K * (plant.r * x.theta - x.q)
     ddq = plant.solve(mass, spring - bias - phi)
+    damping = plant.B * x.dtheta
+    if plant.friction is not None:  # a drive with Coulomb friction
+        damping = damping + friction_law(x.dtheta, plant.friction)
     if plant.electric is None:
-        return x.dq, ddq, x.dtheta, (u - plant.B * x.dtheta - plant.r * spring) / plant.J
+        return x.dq, ddq, x.dtheta, (u - damping - plant.r * spring) / plant.J
     e = plant.electric
-    ddtheta = (e.km * current_law(x.i, u, x.dtheta, e) - plant.B * x.dtheta - plant.r * spring) / plant.J
+    ddtheta = (e.km * current_law(x.i, u, x.dtheta, e) - damping - plant.r * spring) / plant.J
     if x.i is None:  # quasi-static circuit: no current state
         return x.dq, ddq, x.dtheta, ddtheta
     return x.dq, ddq, x.dtheta, ddtheta, (u - e.R * x.i - e.kb * x.dtheta) / e.L
@@ -161,5 +174,8 @@ def rigid_limit_dynamics(arm: FlexibleArm, x_rigid: np.ndarray, tau_m: np.ndarra
     q, dq = x_rigid[:n], x_rigid[n:]
     d = arm.drive
     mass, bias = mass_and_bias(arm.rigid, q, dq)
-    ddq = np.linalg.solve(mass + np.diag(d.J / d.r**2), tau_m / d.r - bias - d.B / d.r**2 * dq)
+    motor = tau_m / d.r
+    if d.coulomb:  # the friction at the motor speed theta' = q' / r, seen through the gear
+        motor = motor - d.Fc * np.tanh(dq / (d.r * d.friction_velocity)) / d.r
+    ddq = np.linalg.solve(mass + np.diag(d.J / d.r**2), motor - bias - d.B / d.r**2 * dq)
     return np.concatenate((dq, ddq))

@@ -7,6 +7,8 @@ has ``derivatives(t, order)``, which returns them stacked as an array of shape `
 * :class:`Cubic`, :class:`Quintic` and :class:`Septic` are rest-to-rest polynomials from q0 to q1
   over ``duration`` seconds. They stay at q0 before t = 0 and at q1 after t = duration.
 * :class:`Sinusoid` is a sine wave with its own offset, amplitude and phase for each joint.
+* :class:`Fourier` is a finite Fourier series per joint with one period: the periodic
+  excitation of identification experiments (:mod:`flexjoint.identify`).
 * :func:`make_reference` builds any of them from a kind name and keyword parameters, with scalars
   broadcast to n joints.
 """
@@ -319,6 +321,110 @@ class Sinusoid(_Reference):
         return out + p.offset if order == 0 else out
 
 
+def _table(value, field: str) -> np.ndarray:
+    """``value`` as a finite 2-D float array of rows of harmonics (a scalar or one flat row is
+    one row, used for every joint)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(field, f"must be a number, a list of numbers or a list of rows, got {value!r}") from None
+    if arr.ndim > 2:
+        raise InputError(field, f"must be one row of harmonics per joint, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(field, f"must be finite, got {arr.tolist()}")
+    return arr.reshape((1, -1)) if arr.ndim < 2 else arr
+
+
+@dataclass(frozen=True)
+class Fourier(_Reference):
+    """Finite Fourier series q_ref = offset + sum_k [a_k sin(k w t) + b_k cos(k w t)], k = 1..H.
+
+    w = 2 pi / period, so q_ref repeats every ``period`` seconds. The m-th derivative is
+    sum_k (k w)^m [a_k sin(k w t + m pi / 2) + b_k cos(k w t + m pi / 2)], exact to the 4th.
+    This is the periodic excitation of identification experiments (Swevers et al., IEEE Trans.
+    Robotics and Automation 13(5), 1997): periodic data can be averaged over periods, and its
+    spectrum is known. ``flexjoint excite`` chooses the coefficients (:mod:`flexjoint.identify`).
+
+    Parameters
+    ----------
+    offset : array_like
+        Mean position [rad], a scalar or shape (n,).
+    sin, cos : array_like
+        a_k and b_k [rad]: one row of H harmonics per joint, shape (n, H); a single row (or a
+        scalar) is used for every joint. They are broadcast together (a scalar 0 for the one
+        not given).
+    period : float
+        [s], > 0: the fundamental frequency is 1 / period.
+
+    Raises
+    ------
+    InputError
+        ``reference.period`` if the period is not a finite number > 0; ``reference.offset``,
+        ``reference.sin`` or ``reference.cos`` if one is not numeric, not finite, or has a
+        shape that does not match the others.
+    """
+
+    offset: np.ndarray
+    sin: np.ndarray
+    cos: np.ndarray
+    period: float
+
+    def __post_init__(self) -> None:
+        period = _positive(self.period, "reference.period", "s")
+        offset = _vector(self.offset, "reference.offset")
+        sin, cos = _table(self.sin, "reference.sin"), _table(self.cos, "reference.cos")
+        try:
+            sin, cos = (np.array(x) for x in np.broadcast_arrays(sin, cos))
+        except ValueError:
+            raise InputError("reference.cos", f"has shape {cos.shape}, which does not match reference.sin's "
+                                              f"{sin.shape}; give one row of the same harmonics per joint") from None
+        try:
+            sin, cos, offset2 = (np.array(x) for x in np.broadcast_arrays(sin, cos, offset[:, None]))
+        except ValueError:
+            raise InputError("reference.offset", f"has {offset.size} values for {sin.shape[0]} rows of harmonics; "
+                                                 "give 1 value or one per joint") from None
+        object.__setattr__(self, "period", period)
+        object.__setattr__(self, "offset", offset2[:, 0].copy())
+        object.__setattr__(self, "sin", sin)
+        object.__setattr__(self, "cos", cos)
+
+    @property
+    def harmonics(self) -> int:
+        """H, the number of harmonics."""
+        return self.sin.shape[1]
+
+    def derivatives(self, t: float, order: int = 2) -> np.ndarray:
+        """q_ref and its derivatives up to ``order`` (0-4) at ``t``, shape (order + 1, n); see
+        :meth:`_Reference.derivatives`. Evaluated as the real part of sum_k c_k (i k w)^m
+        e^(i k w t), with c_k = b_k - i a_k."""
+        order = _check_order(order)
+        w = 2.0 * np.pi / self.period
+        k = np.arange(1, self.harmonics + 1)
+        wave = (self.cos - 1j * self.sin) * np.exp(1j * k * w * t)
+        out = np.empty((order + 1, self.offset.size))
+        for m in range(order + 1):
+            out[m] = np.real(wave * (1j * k * w) ** m).sum(axis=1)
+        out[0] += self.offset
+        return out
+
+    def compiled(self) -> CompiledReference:
+        return CompiledReference(self.law, {"offset": self.offset, "sin": self.sin, "cos": self.cos,
+                                            "omega": np.array(2.0 * np.pi / self.period)})
+
+    def law(self, t, p, order: int):
+        """The ``order``-th derivative for the compiled loops (a traced form of
+        :meth:`derivatives`, harmonic by harmonic)."""
+        x = p.omega * t
+        out = 0.0
+        for k in range(1, p.sin.shape[-1] + 1):
+            s, c = np.sin(k * x), np.cos(k * x)
+            a, b = p.sin[..., k - 1], p.cos[..., k - 1]
+            wave = a * s + b * c if order % 2 == 0 else a * c - b * s
+            scale = (k * p.omega) ** order
+            out = out + (scale if order % 4 < 2 else -scale) * wave
+        return out + p.offset if order == 0 else out
+
+
 def paper_reference(n: int = 3) -> Cubic:
     """Eq. (63): every joint moves from 0 to pi/2 rad over 20 s (a :class:`Cubic`)."""
     return Cubic(np.zeros(n), np.full(n, np.pi / 2), 20.0)
@@ -330,7 +436,10 @@ _KINDS: dict[str, tuple[type, tuple[str, ...], tuple[str, ...], dict[str, object
     "quintic": (Quintic, ("q0", "q1"), ("duration",), {}),
     "septic": (Septic, ("q0", "q1"), ("duration",), {}),
     "sine": (Sinusoid, ("offset", "amplitude", "phase"), ("frequency",), {"phase": 0.0}),
+    "fourier": (Fourier, ("offset",), ("period", "sin", "cos"), {"offset": 0.0, "sin": 0.0, "cos": 0.0}),
 }
+#: Parameters given as one row of values per joint (rows of harmonics).
+_TABLES = {"sin", "cos"}
 
 
 def _per_joint(value, n: int, name: str) -> np.ndarray:
@@ -341,13 +450,13 @@ def _per_joint(value, n: int, name: str) -> np.ndarray:
     return np.full(n, arr[0]) if arr.size == 1 else arr
 
 
-def make_reference(kind: str, n: int, **params) -> Cubic | Quintic | Septic | Sinusoid:
+def make_reference(kind: str, n: int, **params) -> Cubic | Quintic | Septic | Sinusoid | Fourier:
     """Build a reference of a named ``kind`` for ``n`` joints.
 
     Parameters
     ----------
-    kind : {"cubic", "quintic", "septic", "sine"}
-        :class:`Cubic`, :class:`Quintic`, :class:`Septic` or :class:`Sinusoid`.
+    kind : {"cubic", "quintic", "septic", "sine", "fourier"}
+        :class:`Cubic`, :class:`Quintic`, :class:`Septic`, :class:`Sinusoid` or :class:`Fourier`.
     n : int
         Number of joints, >= 1.
     **params
@@ -355,11 +464,13 @@ def make_reference(kind: str, n: int, **params) -> Cubic | Quintic | Septic | Si
         required. For "sine": ``offset``, ``amplitude`` [rad] and ``frequency`` [Hz], which are
         required, and ``phase`` [rad], default 0. Each position-like parameter (q0, q1, offset,
         amplitude, phase) is a scalar, which is broadcast to all n joints, or n values.
-        ``duration`` and ``frequency`` are single numbers.
+        ``duration`` and ``frequency`` are single numbers. For "fourier": ``period`` [s],
+        required, ``offset`` [rad], default 0, and ``sin``, ``cos`` [rad], one row of H
+        harmonics per joint (or one row for all), default 0 (at least one of them non-zero).
 
     Returns
     -------
-    Cubic or Quintic or Septic or Sinusoid
+    Cubic or Quintic or Septic or Sinusoid or Fourier
         Its ``__call__(t)`` gives ``RefSample(q, dq, ddq, d3q, d4q)``, each of shape (n,).
 
     Raises
@@ -392,4 +503,13 @@ def make_reference(kind: str, n: int, **params) -> Cubic | Quintic | Septic | Si
             raise InputError(f"reference.{name}", f"is required for a {kind!r} reference")
     kwargs = {name: _per_joint(values[name], int(n), name) for name in per_joint}
     kwargs.update({name: values[name] for name in scalar})
+    for name in _TABLES.intersection(scalar):
+        rows = _table(values[name], f"reference.{name}")
+        if rows.shape[0] not in (1, n):
+            raise InputError(f"reference.{name}", f"needs 1 row or {n} rows of harmonics (one per joint), "
+                                                  f"got {rows.shape[0]}")
+        kwargs[name] = np.broadcast_to(rows, (int(n), rows.shape[1])).copy()
+    if kind == "fourier" and not (np.any(kwargs["sin"]) or np.any(kwargs["cos"])):
+        raise InputError("reference.sin", "a Fourier reference needs harmonics: give reference.sin and/or "
+                                          "reference.cos, one row of H coefficients (rad) per joint")
     return cls(**kwargs)

@@ -99,6 +99,10 @@ class DriveSpec(_Strict):
     L: PerJointNonNeg | None = Field(default=None, description="armature inductance, H (0: quasi-static circuit)")
     kb: PerJointPositive | None = Field(default=None, description="back-EMF constant, V s/rad")
     km: PerJointPositive | None = Field(default=None, description="torque constant, N m/A")
+    Fc: PerJointNonNeg | None = Field(default=None, description="motor-side Coulomb friction Fc tanh(theta' / "
+                                                               "friction_velocity), N m")
+    friction_velocity: PerJointPositive | None = Field(default=None, description="speed scale of the Coulomb "
+                                                                               "friction's smooth sign, rad/s")
 
 
 class InitialSpec(_Strict):
@@ -112,18 +116,24 @@ REFERENCE_PARAMS = {
     "quintic": {"q0": 0.0, "q1": float(np.pi / 2), "duration": 20.0},
     "septic": {"q0": 0.0, "q1": float(np.pi / 2), "duration": 20.0},
     "sine": {"offset": 0.0, "amplitude": None, "frequency": None, "phase": 0.0},
+    "fourier": {"offset": 0.0, "period": None, "sin": 0.0, "cos": 0.0},
 }
 
 
 class ReferenceSpec(_Strict):
-    kind: Literal["cubic", "quintic", "septic", "sine"] = "cubic"
+    kind: Literal["cubic", "quintic", "septic", "sine", "fourier"] = "cubic"
     q0: float | list[float] | None = Field(default=None, description="start, rad (rest-to-rest kinds)")
     q1: float | list[float] | None = Field(default=None, description="end, rad (rest-to-rest kinds)")
     duration: PositiveFloat | None = Field(default=None, description="s (rest-to-rest kinds)")
-    offset: float | list[float] | None = Field(default=None, description="rad (sine)")
+    offset: float | list[float] | None = Field(default=None, description="rad (sine, fourier)")
     amplitude: float | list[float] | None = Field(default=None, description="rad (sine)")
     frequency: PositiveFloat | None = Field(default=None, description="Hz (sine)")
     phase: float | list[float] | None = Field(default=None, description="rad (sine)")
+    period: PositiveFloat | None = Field(default=None, description="s (fourier)")
+    sin: float | list[float] | list[list[float]] | None = Field(
+        default=None, description="rad, sin(k 2 pi t / period) coefficients, one row of harmonics per joint (fourier)")
+    cos: float | list[float] | list[list[float]] | None = Field(
+        default=None, description="rad, cos(k 2 pi t / period) coefficients, one row of harmonics per joint (fourier)")
 
     @model_validator(mode="before")
     @classmethod

@@ -80,13 +80,20 @@ def electrical_rate(arm: FlexibleArm) -> float:
     return float(np.max((d.B + d.km * d.kb / d.R) / d.J))
 
 
+def friction_rate(arm: FlexibleArm) -> float:
+    """The motor's fastest decay rate near rest, 1/s, of a drive with Coulomb friction:
+    (B + Fc / friction_velocity) / J, the smooth sign's slope at theta' = 0; 0 without it."""
+    d = arm.drive
+    return float(np.max((d.B + d.Fc / d.friction_velocity) / d.J)) if d.coulomb else 0.0
+
+
 def rk4_step_bound(arm: FlexibleArm, q: np.ndarray) -> tuple[float, float]:
     """(largest stable RK4 step, stiffest mode frequency in rad/s) at link angles ``q``: the
-    springs' fastest mode, and for an electric drive also its electrical pole
-    (:func:`electrical_rate`)."""
+    springs' fastest mode, for an electric drive also its electrical pole
+    (:func:`electrical_rate`), and for Coulomb friction its slope at rest (:func:`friction_rate`)."""
     omega = stiffest_mode(arm, q)
     bound = RK4_STABILITY / omega
-    rate = electrical_rate(arm)
+    rate = max(electrical_rate(arm), friction_rate(arm))
     if rate > 0:
         bound = min(bound, RK4_REAL_STABILITY / rate)
     return bound, omega
@@ -285,13 +292,15 @@ def _rk4_grid(arm, dt, t_final, s0, control_rate, output_dt, meta, keep: bool = 
     ``keep``s its time series); (steps, output every, control hold or None)."""
     bound, omega = rk4_step_bound(arm, s0[: arm.n])
     if dt > bound:
-        rate = electrical_rate(arm)
+        rate = max(electrical_rate(arm), friction_rate(arm))
         if rate > 0 and RK4_REAL_STABILITY / rate <= RK4_STABILITY / omega:
             pole = "R/L" if arm.drive.inductive else "(B + km kb / R) / J"
+            what = f"drive's electrical pole {pole}" if rate == electrical_rate(arm) else \
+                "motor's Coulomb friction slope (B + Fc / friction_velocity) / J"
             raise InputError(
                 "simulation.dt",
-                f"{dt:g} s exceeds the RK4 stability bound 2.785/rate = {bound:.3g} s of the drive's electrical pole "
-                f"{pole} = {rate:.4g} /s; use simulation.dt <= {bound:.3g}")
+                f"{dt:g} s exceeds the RK4 stability bound 2.785/rate = {bound:.3g} s of the {what} "
+                f"= {rate:.4g} /s; use simulation.dt <= {bound:.3g}")
         raise InputError(
             "simulation.dt",
             f"{dt:g} s exceeds the RK4 stability bound 2*sqrt(2)/omega_max = {bound:.3g} s of the stiffest "

@@ -71,6 +71,7 @@ class NumpyModel:
         d = model.drive
         self.n, self.r, self.J, self.B, self.K = model.n, d.r, d.J, d.B, d.K
         self.electric = SimpleNamespace(R=d.R, L=d.L, kb=d.kb, km=d.km) if d.electric else None
+        self.friction = SimpleNamespace(Fc=d.Fc, friction_velocity=d.friction_velocity) if d.coulomb else None
 
     def mass_bias(self, q, dq):
         """(D(q), h(q, q') = C q' + G), eq. (1)."""

@@ -23,7 +23,7 @@ from ..closed_form import pattern
 from ..control.base import Measurement, Sum
 from ..control.law import CompiledPart, law_identity
 from ..kernels import arm_block, pack_arm
-from ..model import ELECTRIC
+from ..model import ELECTRIC, FRICTION
 from .context import ClosedFormDynamics, GeneralDynamics, TracedModel, Workspace
 from .layout import Layout
 from .trace import Sym, Traced, TraceError, Tracer, locate, traced_array, tracing
@@ -148,7 +148,7 @@ def plan(arm, controller, reference, disturbance, noisy: bool = False) -> Plan |
 
 
 def _drive_keys(drive) -> tuple:
-    return DRIVE + (ELECTRIC if drive.electric else ())
+    return DRIVE + (ELECTRIC if drive.electric else ()) + (FRICTION if drive.coulomb else ())
 
 
 def with_tau_max(plan_: Plan, tau_max) -> np.ndarray:
@@ -166,7 +166,8 @@ def _namespace(layout: Layout, prefix: str) -> SimpleNamespace:
 
 
 def _model(layout: Layout, n: int, block: str, arm: str, provider) -> TracedModel:
-    drive = {k: layout.traced(f"{block}.drive.{k}") for k in DRIVE + ELECTRIC if f"{block}.drive.{k}" in layout.blocks}
+    drive = {k: layout.traced(f"{block}.drive.{k}") for k in DRIVE + ELECTRIC + FRICTION
+             if f"{block}.drive.{k}" in layout.blocks}
     return TracedModel(n, layout.offset(arm), drive, provider)
 
 

@@ -23,7 +23,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..kernels import offset_slot
-from ..model import ELECTRIC
+from ..model import ELECTRIC, FRICTION
 from .rhs import coefficients, dynamics
 from .trace import Sym, Traced, TraceError, Tracer, atom, sqrt, traced_array
 
@@ -198,6 +198,8 @@ class TracedModel:
         self.r, self.J, self.B, self.K = drive["r"], drive["J"], drive["B"], drive["K"]
         #: the circuit of an electric drive (R, L, kb, km), None for a torque-driven one
         self.electric = SimpleNamespace(**{k: drive[k] for k in ELECTRIC}) if "R" in drive else None
+        #: the motor-side Coulomb friction (Fc, friction_velocity), None for a drive without it
+        self.friction = SimpleNamespace(**{k: drive[k] for k in FRICTION}) if "Fc" in drive else None
         self._dyn = provider
 
     def mass_bias(self, q, dq):
