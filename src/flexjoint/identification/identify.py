@@ -20,6 +20,8 @@ SEGMENT = 0.25
 #: Placeholders for drive values a scenario for identification may leave out (only drive.r is
 #: needed): the output-error fit starts from them where the data cannot say better.
 PLACEHOLDERS = {"J": 1e-4, "B": 0.0, "K": 1e4}
+#: Below this RMS variation of the spring deflection, in encoder counts, K is flagged.
+MIN_COUNTS = 5.0
 
 
 def scenario_for(data: Path, scenario) -> tuple:
@@ -69,6 +71,49 @@ def _friction_velocity(friction, given, scenario_drive, dtheta: np.ndarray) -> n
         raise InputError("--friction-velocity", f"must be > 0 rad/s on every joint, got {eps.tolist()} (a joint "
                                                 "that never moves has no peak speed: give it)")
     return eps
+
+
+def resolution(x: np.ndarray) -> np.ndarray:
+    """Per column, the smallest step between two distinct values: an encoder's count (0 where
+    the column has fewer than two values)."""
+    out = np.zeros(x.shape[1])
+    for i in range(x.shape[1]):
+        steps = np.diff(np.unique(x[:, i]))
+        out[i] = steps.min() if steps.size else 0.0
+    return out
+
+
+def deflection_warnings(log, signals, drive: dict, stop: int) -> list[str]:
+    """A K whose spring deflection delta = r theta - q varies by less than ``MIN_COUNTS``
+    encoder counts (RMS, from the identified motor equation, r K delta = tau_m - J theta'' -
+    B theta' [- friction]) is one the encoders hardly see: its interval covers the
+    quantisation error only as noise, which it is not."""
+    r, th = drive["r"], signals.theta
+    torque = signals.tau[0] - drive["J"] * th[2] - drive["B"] * th[1]
+    if "Fc" in drive:
+        torque = torque - drive["Fc"] * np.tanh(th[1] / drive["friction_velocity"])
+    delta = (torque / (r * drive["K"]))[:stop]
+    step = r * resolution(log.theta[:stop])
+    if log.q is not None:
+        step = np.hypot(step, resolution(log.q[:stop]))
+    counts = np.std(delta, axis=0) / np.where(step > 0, step, np.inf)
+    return [f"K_{i + 1}: the spring's deflection varies by only {counts[i]:.2g} encoder counts (RMS): the encoders "
+            "hardly see it, and the interval does not cover their quantisation error" for i in range(log.n)
+            if counts[i] < MIN_COUNTS]
+
+
+def _still(log, stop: int, friction: bool) -> None:
+    """A joint whose motor encoder never changes over the fitted part leaves its rotor's
+    parameters undetermined (zero columns of the regressor): named, exit 2."""
+    theta = log.theta[:stop]
+    span = np.ptp(theta, axis=0)
+    still = [i for i in range(log.n) if not span[i] > 1e-12 * max(1.0, float(np.abs(theta[:, i]).max()))]
+    if still:
+        names = [f"{k}_{i + 1}" for i in still for k in ("J", "B") + (("Fc",) if friction else ())]
+        raise InputError("DATA", f"the regressor is rank-deficient: the data do not excite {', '.join(names)} (joint "
+                                 f"{', '.join(str(i + 1) for i in still)} never moves: its motor angle stays "
+                                 f"{', '.join(f'{theta[0, i]:.6g}' for i in still)} rad); these parameters cannot be "
+                                 "identified")
 
 
 def identify(data, scenario=None, *, friction: str | None = None, links: bool = False, motor_only: bool = False,
@@ -135,6 +180,7 @@ def identify(data, scenario=None, *, friction: str | None = None, links: bool = 
     smoothing = Smoothing.for_rate(log.rate, window, cutoff)
     stop = split(log, validate)
     check_length(stop, smoothing)
+    _still(log, stop, friction is not None)
     t0 = time.perf_counter()
     signals = smooth(log, smoothing, motor_orders=3 if motor_only else 2, torque_orders=1 if motor_only else 0)
     eps = _friction_velocity(friction, friction_velocity, arm.drive, signals.theta[1])
@@ -167,7 +213,7 @@ def identify(data, scenario=None, *, friction: str | None = None, links: bool = 
     if eps is not None:
         drive["friction_velocity"] = eps
     identified = _identified_scenario(sc, drive, log.source, method)
-    warnings = list(fit.warnings)
+    warnings = list(fit.warnings) + deflection_warnings(log, signals, drive, stop)
     for key in ("B", "Fc"):
         if key in result.drive and np.any(result.drive[key] < 0):
             joints = [str(i + 1) for i, v in enumerate(result.drive[key]) if v < 0]

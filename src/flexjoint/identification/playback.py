@@ -23,7 +23,7 @@ from ..reference import Cubic
 from ..simulate import rk4_step_bound
 
 #: RK4 steps are at most this fraction of the period of the stiffest mode over 2 pi (omega dt).
-OMEGA_DT = 0.5
+OMEGA_DT = 0.6
 HOLDS = ("linear", "zoh")
 
 
