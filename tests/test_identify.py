@@ -155,6 +155,82 @@ def _errors(result, truth: dict, key: str) -> np.ndarray:
     return np.array([result[f"{key}_{i + 1}"].value for i in range(truth[key].size)]) / truth[key] - 1.0
 
 
+# --- the new laws in the compiled engine, against the NumPy reference ------------------------------
+
+FOURIER_FRICTION = {"reference.kind": "fourier", "reference.period": 3.0, "reference.offset": [0.0, 0.2, -0.1],
+                    "reference.sin": [[0.2, 0.05], [0.1, -0.1], [0.3, 0.02]],
+                    "reference.cos": [[0.0, 0.1], [0.05, 0.0], [-0.1, 0.05]],
+                    "drive.Fc": [0.02, 0.05, 0.03], "drive.friction_velocity": 2.0, "controller.kind": "fl"}
+
+
+def test_fourier_and_friction_compiled_match_numpy_and_a_run_closes_the_loop(tmp_path):
+    """The Fourier reference's traced law and the plant's friction term, in the compiled loop,
+    give the NumPy loop's states (reference.Fourier.derivatives, plant.flexible_dynamics). Then
+    (one compiled structure for both) a ``flexjoint run`` of it is valid DATA: identify its
+    folder and get its drive back."""
+    from flexjoint import simulate
+
+    short = {**FOURIER_FRICTION, "simulation.t_final": 0.25}
+    fast = simulate(load_scenario("paper-sim1", {**short, "simulation.engine": "fast"}))
+    ref = simulate(load_scenario("paper-sim1", {**short, "simulation.engine": "reference"}))
+    assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
+    assert np.abs(fast.x - ref.x).max() < 1e-9 * np.abs(ref.x).max()
+    np.testing.assert_allclose(fast.q_ref, ref.q_ref, rtol=1e-12, atol=1e-13)
+
+    runner = CliRunner()
+    run = tmp_path / "run"
+    sets = [f"--set={k}={v}" for k, v in {**FOURIER_FRICTION, "simulation.t_final": 6.0}.items()]
+    res = runner.invoke(main, ["run", "paper-sim1", "--out", str(run), "--no-figures", *sets], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["identify", str(run), "--out", str(tmp_path / "id"), "--friction", "coulomb",
+                               "--validate", "0"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    assert "linear: condition number" in res.output and "joint 3: K = " in res.output
+    identified = load_scenario(tmp_path / "id" / "identified.toml")
+    # exact data (RK4, no noise), 6 s of a two-harmonic excitation: K to 1e-4; joint 2 barely
+    # moves its rotor (its B and Fc are flagged in the output), and every estimate lies within
+    # its 95 % interval
+    np.testing.assert_allclose(identified.drive.K, 1.5e4, rtol=1e-4)
+    np.testing.assert_allclose(identified.drive.J, 2e-4, rtol=0.05)
+    assert "warning: B_2: relative standard error" in res.output
+    result = identify(run, friction="coulomb", validate=0.0)
+    assert_covered(result, {"J": np.full(3, 2e-4), "B": np.full(3, 1e-3), "K": np.full(3, 1.5e4),
+                            "Fc": np.array([0.02, 0.05, 0.03])}, ("J", "B", "K", "Fc"))
+    np.testing.assert_allclose(identified.drive.J, [result[f"J_{i}"].value for i in (1, 2, 3)], rtol=1e-12)
+    assert identified.drive.friction_velocity == [2.0, 2.0, 2.0]
+    assert "identified by flexjoint identify (linear)" in identified.provenance["identified"]
+    text = (tmp_path / "id" / "IDENTIFICATION.md").read_text()
+    assert "| K_2 |" in text and "Condition number" in text
+
+
+def test_playback_matches_numpy_rk4(paper):
+    """flexjoint.engine.run_playback (the compiled plant under a logged torque, linear between
+    samples) against RK4 of plant.flexible_dynamics written here."""
+    from flexjoint.identification.playback import Playback
+    from flexjoint.plant import flexible_dynamics
+
+    rigid = load_scenario("paper-sim1")._built[0].rigid
+    arm = FlexibleArm(rigid, Drive(r=0.04, n=3, **PAPER_TRUTH))
+    tau, x0, dt, sub, samples = paper["tau_m"], paper["x"][1000], 1e-3, 2, 150
+    out, done = Playback(arm, dt).run([PAPER_TRUTH], x0[None], np.array([1000]), samples, tau, sub, 1e4)
+    assert done[0] == samples
+    h = dt / sub
+    x, expected = x0.copy(), [x0.copy()]
+    for k in range(samples - 1):
+        for j in range(sub):
+            def u(c):
+                return tau[1000 + k] + (j + c) / sub * (tau[1001 + k] - tau[1000 + k])
+
+            k1 = flexible_dynamics(arm, x, u(0.0))
+            k2 = flexible_dynamics(arm, x + 0.5 * h * k1, u(0.5))
+            k3 = flexible_dynamics(arm, x + 0.5 * h * k2, u(0.5))
+            k4 = flexible_dynamics(arm, x + h * k3, u(1.0))
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        expected.append(x.copy())
+    expected = np.array(expected)
+    assert np.abs(out[0] - expected).max() < 1e-9 * np.abs(expected).max()
+
+
 # --- the paper arm, link and motor encoders ------------------------------------------------------
 
 def test_paper_arm_drive_within_intervals_and_tolerances(paper, tmp_path):

@@ -12,6 +12,7 @@ from flexjoint.control.base import RefSample
 from flexjoint.errors import InputError
 from flexjoint.reference import (
     Cubic,
+    Fourier,
     Quintic,
     Septic,
     Sinusoid,
@@ -28,6 +29,8 @@ REFERENCES = {
     "quintic": Quintic(Q0, Q1, T),
     "septic": Septic(Q0, Q1, T),
     "sine": Sinusoid([0.1, -0.2, 0.3], [0.5, 1.0, 0.25], 0.7, [0.0, 1.0, -2.0]),
+    "fourier": Fourier([0.1, -0.2, 0.3], [[0.3, -0.1, 0.05], [0.0, 0.2, 0.0], [0.1, 0.1, -0.1]],
+                       [[0.0, 0.05, 0.02], [0.1, -0.05, 0.01], [-0.2, 0.0, 0.03]], 2.2),
 }
 
 
@@ -287,3 +290,50 @@ def test_factory_bad_n(n):
 
 def test_docstring_examples():
     assert doctest.testmod(reference_module).failed == 0
+
+
+# --- the Fourier series ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("t", [0.0, 0.41, 1.7, -3.2])
+def test_fourier_derivatives_closed_form_and_period(t):
+    ref = REFERENCES["fourier"]
+    w = 2 * np.pi / ref.period
+    d = ref.derivatives(t, 4)
+    for m in range(5):
+        expected = sum((k * w) ** m * (ref.sin[:, k - 1] * np.sin(k * w * t + m * np.pi / 2)
+                                       + ref.cos[:, k - 1] * np.cos(k * w * t + m * np.pi / 2)) for k in (1, 2, 3))
+        np.testing.assert_allclose(d[m], expected + (ref.offset if m == 0 else 0.0), rtol=1e-12, atol=1e-12 * w**m)
+    np.testing.assert_allclose(ref.derivatives(t + 3 * ref.period, 4), d, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("order", range(5))
+def test_fourier_traced_law_on_numbers_equals_its_numpy_reference(order):
+    """The law the compiled loops trace, run on NumPy arrays, against :meth:`derivatives`
+    (written separately); the compiled loop itself is held to the NumPy loop in
+    tests/test_identify.py."""
+    from types import SimpleNamespace
+
+    ref = REFERENCES["fourier"]
+    p = SimpleNamespace(**ref.compiled().values)
+    for t in (0.0, 0.9, 5.3):
+        np.testing.assert_allclose(ref.law(t, p, order), ref.derivatives(t, 4)[order], rtol=1e-12, atol=1e-12)
+
+
+def test_fourier_broadcasts_one_row_and_scalars():
+    ref = make_reference("fourier", 3, period=4.0, sin=[0.1, 0.2], offset=[0.0, 0.5, 1.0])
+    assert ref.sin.shape == ref.cos.shape == (3, 2) and ref.harmonics == 2
+    np.testing.assert_array_equal(ref.cos, 0.0)
+    np.testing.assert_allclose(ref(0.0).q, [0.0, 0.5, 1.0])
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(period=0.0, sin=[0.1]), "reference.period"),
+    (dict(period=1.0, sin=[[[0.1]]]), "reference.sin"),
+    (dict(period=1.0, sin=[0.1, float("nan")]), "reference.sin"),
+    (dict(period=1.0, sin=[[0.1], [0.2], [0.3], [0.4]]), "reference.sin"),
+    (dict(period=1.0), "reference.sin"),
+])
+def test_fourier_bad_parameters_name_the_field(kwargs, field):
+    with pytest.raises(InputError) as info:
+        make_reference("fourier", 3, **kwargs)
+    assert info.value.field == field

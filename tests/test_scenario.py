@@ -204,13 +204,15 @@ def test_preload_and_initial_angles():
     ("quintic", {"reference.q1": 0.5, "reference.duration": 2.0}),
     ("septic", {"reference.q0": [0.1, 0.2, 0.3]}),
     ("sine", {"reference.amplitude": 0.2, "reference.frequency": 0.5, "reference.offset": [0.0, 0.3, -0.2]}),
+    ("fourier", {"reference.period": 4.0, "reference.sin": [[0.1, 0.05], [0.2, 0.0], [0.0, -0.1]],
+                 "reference.cos": [0.02, 0.01]}),
 ])
 def test_reference_kinds_from_scenarios(kind, params, tmp_path):
     from flexjoint.scenario import dump_scenario
 
     sc = load_scenario("paper-sim1", {"reference.kind": kind, **params})
     _, _, ref = build(sc)
-    assert type(ref).__name__ == {"quintic": "Quintic", "septic": "Septic", "sine": "Sinusoid"}[kind]
+    assert type(ref).__name__ == {"quintic": "Quintic", "septic": "Septic", "sine": "Sinusoid", "fourier": "Fourier"}[kind]
     sample = ref(0.7)
     assert sample.d4q is not None and sample.q.shape == (3,)
     path = tmp_path / "s.toml"
@@ -234,3 +236,20 @@ def test_conditions_round_trip_through_the_resolved_file(tmp_path):
     assert "seed = 0" in dump_scenario(load_scenario("paper-sim1", {"noise.dq": 1e-3}))  # the default, written
     plain = dump_scenario(load_scenario("paper-sim1"))
     assert "[payload]" not in plain and "[noise]" not in plain  # off conditions are not written
+
+
+@pytest.mark.parametrize("overrides, field, message", [
+    ({"reference.kind": "fourier", "reference.sin": [0.1]}, None, "reference.period is required for kind = 'fourier'"),
+    ({"reference.kind": "fourier", "reference.period": 2.0}, "reference.sin", "needs harmonics"),
+    ({"reference.kind": "fourier", "reference.period": 2.0, "reference.sin": [[0.1], [0.2]]}, "reference.sin",
+     "needs 1 row or 3 rows"),
+    ({"reference.kind": "fourier", "reference.period": 2.0, "reference.sin": [0.1, 0.2], "reference.cos": [0.1]},
+     None, "give one row of the same harmonics per joint"),
+    ({"reference.kind": "fourier", "reference.period": 2.0, "reference.sin": [0.1], "reference.q1": 1.0},
+     None, "reference.q1 does not apply to kind = 'fourier'"),
+])
+def test_fourier_reference_errors_name_the_field(overrides, field, message):
+    with pytest.raises(InputError, match=message) as info:
+        load_scenario("paper-sim1", overrides)
+    if field is not None:
+        assert info.value.field == field

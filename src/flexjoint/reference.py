@@ -373,7 +373,10 @@ class Fourier(_Reference):
         period = _positive(self.period, "reference.period", "s")
         offset = _vector(self.offset, "reference.offset")
         sin, cos = _table(self.sin, "reference.sin"), _table(self.cos, "reference.cos")
+        scalar = [np.ndim(x) == 0 for x in (self.sin, self.cos)]
         try:
+            if not any(scalar) and sin.shape[1] != cos.shape[1]:
+                raise ValueError  # a row of one harmonic is one harmonic, not one for all
             sin, cos = (np.array(x) for x in np.broadcast_arrays(sin, cos))
         except ValueError:
             raise InputError("reference.cos", f"has shape {cos.shape}, which does not match reference.sin's "
@@ -504,6 +507,8 @@ def make_reference(kind: str, n: int, **params) -> Cubic | Quintic | Septic | Si
     kwargs = {name: _per_joint(values[name], int(n), name) for name in per_joint}
     kwargs.update({name: values[name] for name in scalar})
     for name in _TABLES.intersection(scalar):
+        if np.ndim(values[name]) == 0:
+            continue  # a number: every coefficient of the other table's harmonics
         rows = _table(values[name], f"reference.{name}")
         if rows.shape[0] not in (1, n):
             raise InputError(f"reference.{name}", f"needs 1 row or {n} rows of harmonics (one per joint), "

@@ -6,12 +6,14 @@ centred on each sample. The window is symmetric, so the filters are zero-phase: 
 nothing. Its length comes from the sample rate: ``SPAN`` seconds (an odd number of samples, at
 least ``POLYORDER + 3``).
 
-The regression's columns and its left-hand side are then low-passed together by the same
-zero-phase Butterworth filter (:func:`scipy.signal.sosfiltfilt`; "parallel filtering", Gautier
-& Khalil) and decimated. One linear filter applied to every term of a linear equation keeps
-the equation, and it removes what differentiation leaves of the noise and of the spring
-modes above the band of the motion. Its cutoff is half the Savitzky-Golay filter's -3 dB
-frequency; rows are kept 2.5 per cutoff period, so the residuals are close to white.
+Every measured signal is first low-passed by a zero-phase Butterworth filter
+(:func:`scipy.signal.sosfiltfilt`) whose cutoff is half the Savitzky-Golay filter's -3 dB
+frequency, so the derivative filters see only the band where they are exact and the
+derivatives of one signal agree with each other. The regression's columns and its left-hand
+side are then low-passed again together by the same filter ("parallel filtering", Gautier &
+Khalil: one linear filter applied to every term of a linear equation keeps the equation; it
+removes what the nonlinear link equation makes above the band) and decimated, 2.5 rows per
+cutoff period, so the residuals are close to white.
 """
 
 from __future__ import annotations
@@ -139,8 +141,17 @@ class Signals:
 
 
 def smooth(log, smoothing: Smoothing, motor_orders: int = 2, torque_orders: int = 0) -> Signals:
-    """The :class:`Signals` of ``log`` (:class:`~flexjoint.identification.data.Log`)."""
-    theta = position_derivatives(log.theta, log.dtheta, smoothing, motor_orders)
-    q = None if log.q is None else position_derivatives(log.q, log.dq, smoothing, 2)
-    tau = [savgol(log.tau, smoothing, k) for k in range(torque_orders + 1)]
+    """The :class:`Signals` of ``log`` (:class:`~flexjoint.identification.data.Log`): every
+    measured signal low-passed first (the parallel filter), then differentiated. So the
+    Savitzky-Golay filters only see the band where their derivatives are exact, and the
+    derivatives of a signal agree with each other (a spring mode above the band, which the
+    k-th derivative filter would pass differently from the (k-1)-th, is gone first)."""
+
+    def band(x):
+        return None if x is None else lowpass(x, smoothing)
+
+    theta = position_derivatives(band(log.theta), band(log.dtheta), smoothing, motor_orders)
+    q = None if log.q is None else position_derivatives(band(log.q), band(log.dq), smoothing, 2)
+    low = band(log.tau)
+    tau = [savgol(low, smoothing, k) for k in range(torque_orders + 1)]
     return Signals(smoothing, theta, q, tau)
