@@ -422,3 +422,65 @@ def test_bad_data_paths_are_one_line_exit_2(tmp_path):
     (tmp_path / "bad.csv").write_text("t,q_1\n0,1,2\n")
     assert "cannot be read as csv" in _cli_error(["identify", str(tmp_path / "bad.csv"), "--scenario", "paper-sim1",
                                                   "--out", str(tmp_path / "o")])
+
+
+# --- the regressor, against Pinocchio ----------------------------------------------------------------
+
+@pytest.mark.parametrize("robot", ["paper", "panda"])
+def test_regressor_and_base_parameters_match_pinocchio(robot):
+    """Y(q, q', q'') phi and the base regressor Y_b beta give Pinocchio's inverse dynamics."""
+    import pinocchio as pin
+
+    from flexjoint.identification.regressor import base_parameters, link_torques, regressor, standard_parameters
+    from flexjoint.urdf import resolve
+
+    name = {"paper": "paper-sim1", "panda": "panda-elastic"}[robot]
+    scenario = load_scenario(name)
+    rigid = scenario._built[0].rigid
+    model = oracle.pinocchio_model(rigid, None if robot == "paper" else str(resolve(scenario.arm.urdf)))
+    data = model.createData()
+    rng = np.random.default_rng(4)
+    q, dq, ddq = rng.uniform(-1.5, 1.5, (20, rigid.n)), rng.uniform(-2, 2, (20, rigid.n)), rng.uniform(-5, 5, (20, rigid.n))
+    expected = np.array([pin.rnea(model, data, *x) for x in zip(q, dq, ddq)])
+    scale = np.abs(expected).max()
+    y = regressor(rigid, q, dq, ddq)
+    assert np.abs(y @ standard_parameters(rigid) - expected).max() < 1e-10 * scale
+    assert np.abs(link_torques(rigid, q, dq, ddq) - expected).max() < 1e-10 * scale
+    base = base_parameters(rigid)
+    assert np.abs(base.columns(y) @ base.of(standard_parameters(rigid)) - expected).max() < 1e-9 * scale
+    assert base.size == {"paper": 15, "panda": 43}[robot]
+    assert np.linalg.matrix_rank(base.columns(regressor(rigid, *(rng.uniform(-2, 2, (60, rigid.n)) for _ in range(3))))
+                                 .reshape(-1, base.size)) == base.size
+
+
+# --- excitation design --------------------------------------------------------------------------------
+
+def test_excite_designs_a_fourier_scenario_within_the_limits(tmp_path):
+    from flexjoint.identification import excite
+
+    design = excite("paper-sim1", period=4.0, harmonics=3, periods=2, q_range=0.5, dq_max=1.0, tau_max=8.0,
+                    starts=1, max_iterations=15)
+    assert design.condition_number <= design.start_condition and design.condition_number < 1e4
+    ref = design.reference
+    assert ref.harmonics == 3 and ref.period == 4.0
+    samples = np.array([ref.derivatives(t, 2) for t in np.linspace(0.0, 4.0, 801)])
+    start = load_scenario("paper-sim1")._built[2](0.0).q
+    assert np.all(np.abs(samples[:, 0] - start) <= 0.5 + 1e-9) and np.abs(samples[:, 1]).max() <= 1.0 + 1e-9
+    np.testing.assert_allclose(ref(0.0).q, start, atol=1e-12)  # starts where the scenario starts, at rest
+    np.testing.assert_allclose(ref(0.0).dq, 0.0, atol=1e-12)
+    np.testing.assert_allclose(ref(0.0).ddq, 0.0, atol=1e-12)
+    path = design.write(tmp_path / "excite.toml")
+    written = load_scenario(path)
+    assert written.reference.kind == "fourier" and written.simulation.t_final == 8.0
+    np.testing.assert_allclose(build(written)[2].derivatives(1.3, 4), ref.derivatives(1.3, 4), rtol=1e-12, atol=1e-14)
+
+
+def test_excite_cli_and_its_errors(tmp_path):
+    res = CliRunner().invoke(main, ["excite", "paper-sim1", "--out", str(tmp_path / "e.toml"), "--period", "4",
+                                    "--harmonics", "2", "--starts", "1", "--q-range", "0.3", "--iterations", "10"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    assert "condition number" in res.output and (tmp_path / "e.toml").is_file()
+    assert "--harmonics: must be a whole number >= 2" in _cli_error(
+        ["excite", "paper-sim1", "--out", str(tmp_path / "f.toml"), "--harmonics", "1"])
+    assert "--q-range: must be > 0 rad" in _cli_error(
+        ["excite", "paper-sim1", "--out", str(tmp_path / "f.toml"), "--q-range", "-1"])

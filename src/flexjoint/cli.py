@@ -379,7 +379,7 @@ def identify(data, out, scenario, friction, friction_velocity, links, motor_only
     with _collector_paused():
         from .identification import identify as run_identify
         from .identification.derivatives import SPAN
-        from .identification.identify import SEGMENT
+        from .identification.pipeline import SEGMENT
         from .identification.report import write_identification
 
         result = run_identify(data, scenario, friction=friction, links=links, motor_only=motor_only,
@@ -418,16 +418,21 @@ Example:
               help="Motor torque limit [default: actuator.tau_max, or the robot file's effort limits times r].")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the random starts.")
 @click.option("--starts", type=click.IntRange(1), default=4, show_default=True, help="Random starts of the optimizer.")
+@click.option("--iterations", type=click.IntRange(1), default=200, show_default=True,
+              help="SLSQP iterations per start.")
+@click.option("--links", is_flag=True, help="Condition the links' base-parameter regressor too.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scenario value.")
-def excite(scenario, out, period, harmonics, periods, q_range, dq_max, tau_max, seed, starts, sets) -> None:
+def excite(scenario, out, period, harmonics, periods, q_range, dq_max, tau_max, seed, starts, iterations, links,
+           sets) -> None:
     """Choose a Fourier excitation of SCENARIO's arm that minimises the identification regressor's
     condition number within the joint, speed and torque limits; write a scenario that runs it."""
     with _collector_paused():
-        from .identification.excite import excite as run_excite
+        from .identification.excitation import excite as run_excite
         from .scenario import load_scenario
 
         design = run_excite(load_scenario(scenario, _overrides(sets)), period=period, harmonics=harmonics,
-                            periods=periods, q_range=q_range, dq_max=dq_max, tau_max=tau_max, seed=seed, starts=starts)
+                            periods=periods, q_range=q_range, dq_max=dq_max, tau_max=tau_max, seed=seed, starts=starts,
+                            links=links, max_iterations=iterations)
         design.write(out)
     click.echo(design.summary())
     click.echo(f"written: {out} (run it: flexjoint run {out} --out runs/excite)")

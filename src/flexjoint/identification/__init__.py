@@ -14,16 +14,17 @@ number; ``flexjoint excite`` / :func:`excite` designs the periodic excitation
 - :mod:`.playback`: the plant alone under logged torques, on the compiled engine;
 - :mod:`.output_error`: the motor-side fit;
 - :mod:`.validation`, :mod:`.report`, :mod:`.result`: the held-out check and the outputs;
-- :mod:`.excite`: the excitation design.
+- :mod:`.excitation`: the excitation design;
+- :mod:`.pipeline`: :func:`identify`, from a log to an :class:`Identification`.
 """
 
-from .identify import identify  # noqa: F401
+from .pipeline import identify  # noqa: F401
 from .result import Identification  # noqa: F401
 
 
 def __getattr__(name: str):
     if name == "excite":
-        from .excite import excite
+        from .excitation import excite
 
         return excite
     if name == "write_identification":

@@ -117,6 +117,12 @@ def read_log(path: str | Path, n: int, link_encoder: bool = True) -> Log:
         increasing (duplicate or decreasing ``t``) or not uniformly sampled, fewer than 2 samples.
     """
     columns, source = _table(Path(path))
+    return check_columns(columns, source, n, link_encoder)
+
+
+def check_columns(columns: dict, source: str, n: int, link_encoder: bool = True) -> Log:
+    """The :class:`Log` of named columns (arrays, None where not numeric), checked as
+    :func:`read_log` describes."""
     wanted = ["t"] + [f"{g}_{i + 1}" for g in (("q", "theta", "tau_m") if link_encoder else ("theta", "tau_m"))
                       for i in range(n)]
     missing = [c for c in wanted if c not in columns]

@@ -132,12 +132,16 @@ def bandwidth(scores: np.ndarray) -> int:
 
 
 def newey_west(scores: np.ndarray, lags: int) -> np.ndarray:
-    """sum_{|l| <= L} (1 - |l| / (L + 1)) sum_t g_t g_{t-l}^T of the scores g (rows x p)."""
-    s = scores.T @ scores
-    for lag in range(1, lags + 1):
-        gamma = scores[lag:].T @ scores[:-lag]
-        s += (1.0 - lag / (lags + 1.0)) * (gamma + gamma.T)
-    return s
+    """sum_{|l| <= L} (1 - |l| / (L + 1)) sum_t g_t g_{t-l}^T of the scores g (rows x p): G^T W G
+    with W the symmetric Toeplitz matrix of the Bartlett weights, W G by FFT convolution."""
+    from scipy.signal import fftconvolve
+
+    if lags < 1:
+        return scores.T @ scores
+    kernel = 1.0 - np.abs(np.arange(-lags, lags + 1)) / (lags + 1.0)
+    smoothed = fftconvolve(scores, kernel[:, None], mode="same", axes=0)
+    s = scores.T @ smoothed
+    return 0.5 * (s + s.T)
 
 
 def sandwich(jac: np.ndarray, scores: np.ndarray, rows: int, params: int) -> tuple[np.ndarray, int]:

@@ -132,11 +132,16 @@ class _Design:
         self.cache[key] = out
         return out
 
-    def peaks(self, x: np.ndarray) -> dict:
+    def within(self, x: np.ndarray, samples: int = 8192) -> bool:
+        """Position and speed inside the limits on a fine grid of the period (between the
+        design's samples a peak can rise by about (pi H / M)^2 / 2 of itself)."""
         ref = self.reference(x)
-        samples = np.array([ref.derivatives(t, 1) for t in self.t])
-        return {"q_min": samples[:, 0].min(axis=0), "q_max": samples[:, 0].max(axis=0),
-                "dq_max": np.abs(samples[:, 1]).max(axis=0)}
+        t = np.arange(samples) * self.s.period / samples
+        phase = np.outer(t, self.k * self.w)
+        sin, cos = np.sin(phase), np.cos(phase)
+        q = ref.offset + sin @ ref.sin.T + cos @ ref.cos.T
+        dq = (cos * self.k * self.w) @ ref.sin.T - (sin * self.k * self.w) @ ref.cos.T
+        return bool(np.all(q <= self.s.upper) and np.all(q >= self.s.lower) and np.all(np.abs(dq) <= self.s.dq_max))
 
 
 @dataclass(frozen=True)
@@ -305,6 +310,13 @@ def excite(scenario, period: float = 10.0, harmonics: int = 5, periods: int = 3,
             cond, lim = design.evaluate(x)
             if np.all(lim >= 0) and cond < best:
                 best_x, best = x, cond
+    if not design.within(best_x):  # a peak between the samples: scaled back in
+        lo, hi = 0.0, 1.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if design.within(mid * best_x) else (lo, mid)
+        best_x = lo * best_x
+        best = design.evaluate(best_x)[0]
     ref = design.reference(best_x)
     raw = scenario.model_dump(exclude_none=True)
     for section in ("model_error", "payload", "disturbance", "noise", "actuator"):

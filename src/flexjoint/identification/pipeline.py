@@ -102,6 +102,19 @@ def deflection_warnings(log, signals, drive: dict, stop: int) -> list[str]:
             if counts[i] < MIN_COUNTS]
 
 
+def _checked(log, n: int, motor_only: bool):
+    """A :class:`.data.Log` built in Python, checked as a file's would be (through a table)."""
+    from .data import check_columns
+
+    columns = {"t": log.t}
+    for name, group in (("q", log.q), ("theta", log.theta), ("tau_m", log.tau), ("dq", log.dq),
+                        ("dtheta", log.dtheta)):
+        if group is not None:
+            group = np.asarray(group, dtype=float).reshape(len(log.t), -1)
+            columns.update({f"{name}_{i + 1}": group[:, i] for i in range(group.shape[1])})
+    return check_columns(columns, log.source or "the log", n, not motor_only)
+
+
 def _still(log, stop: int, friction: bool) -> None:
     """A joint whose motor encoder never changes over the fitted part leaves its rotor's
     parameters undetermined (zero columns of the regressor): named, exit 2."""
@@ -125,10 +138,11 @@ def identify(data, scenario=None, *, friction: str | None = None, links: bool = 
 
     Parameters
     ----------
-    data : str or Path
+    data : str, Path or Log
         A CSV or Parquet time series with flexjoint's timeseries.csv columns (``t``, ``q_i``,
-        ``theta_i``, ``tau_m_i``, optionally ``dq_i``, ``dtheta_i``), or a ``flexjoint run``
-        output folder.
+        ``theta_i``, ``tau_m_i``, optionally ``dq_i``, ``dtheta_i``), a ``flexjoint run``
+        output folder, or a :class:`~flexjoint.identification.data.Log` of arrays (checked
+        alike; ``scenario`` is then required).
     scenario : Scenario, str or Path, optional
         The arm (its ``[arm]`` and the known ``drive.r``); its other drive values are the
         comparison column of the report and the output-error fit's fallback start. Default: a
@@ -173,10 +187,16 @@ def identify(data, scenario=None, *, friction: str | None = None, links: bool = 
         raise InputError("--max-iterations", f"must be a whole number >= 1, got {max_iterations!r}")
     if not (np.isfinite(segment) and segment > 0):
         raise InputError("--segment", f"must be > 0 s, got {segment}")
-    data = Path(data)
+    from .data import Log
+
+    given = data if isinstance(data, Log) else None
+    data = Path(data.source or ".") if given is not None else Path(data)
+    if given is not None and scenario is None:
+        raise InputError("--scenario", "is required with a Log object: a scenario whose [arm] and drive.r describe "
+                                       "the arm of the log")
     sc, missing = scenario_for(data, scenario)
     arm = build(sc)[0]
-    log = read_log(data, arm.n, link_encoder=not motor_only)
+    log = read_log(data, arm.n, link_encoder=not motor_only) if given is None else _checked(given, arm.n, motor_only)
     smoothing = Smoothing.for_rate(log.rate, window, cutoff)
     stop = split(log, validate)
     check_length(stop, smoothing)
