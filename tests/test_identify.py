@@ -8,9 +8,10 @@ xdist workers).
 
 Tolerances, measured on these logs (and stated in docs/identification.md):
 - paper arm, link and motor encoders (linear): K within 2 %, J within 5 % (the issue's), B within 5 %;
-- Panda, motor side only (output error): J and B within 1 %, K within 5 % on joints 1-4; the
-  wrist's K (joints 5-7, little load on their springs) only within its reported interval.
-Every estimate lies within its reported 95 % interval.
+- Panda, motor side only (output error): J and B within 0.5 %, K within 3 % on joints 2-4 and
+  15 % on joint 1; the wrist's K (joints 5-7, little load on their springs) flagged.
+Every estimate lies within its reported 95 % interval, but for the binomial count of misses
+that honest 95 % intervals make (assert_covered).
 """
 
 from __future__ import annotations
@@ -231,6 +232,35 @@ def test_playback_matches_numpy_rk4(paper):
     assert np.abs(out[0] - expected).max() < 1e-9 * np.abs(expected).max()
 
 
+def test_coulomb_friction_in_the_model():
+    """drive.Fc and drive.friction_velocity come together, enter the RK4 step bound (the smooth
+    sign's slope at rest), the linearisation and the rigid limit, and have no MuJoCo export."""
+    from flexjoint.linear import matrices
+    from flexjoint.mjcf import to_mjcf
+    from flexjoint.plant import rigid_limit_dynamics
+    from flexjoint.simulate import friction_rate, rk4_step_bound
+
+    with pytest.raises(InputError, match="drive.friction_velocity") as info:
+        load_scenario("paper-sim1", {"drive.Fc": 0.1})
+    assert info.value.field == "drive.friction_velocity"
+    plain = load_scenario("paper-sim1")._built[0]
+    arm = plain.with_drive(Fc=[0.02, 0.05, 0.03], friction_velocity=0.01)
+    assert friction_rate(arm) == pytest.approx((1e-3 + 0.05 / 0.01) / 2e-4)
+    assert rk4_step_bound(arm, np.zeros(3))[0] == pytest.approx(2.785 / friction_rate(arm))
+    from flexjoint import simulate
+
+    with pytest.raises(InputError, match="motor's Coulomb friction slope"):  # refused before it runs
+        simulate(load_scenario("paper-sim1", {"drive.Fc": [0.02, 0.05, 0.03], "drive.friction_velocity": 0.01,
+                                              "simulation.t_final": 0.01}))
+    a_plain, a = matrices(plain, np.zeros(3))[0], matrices(arm, np.zeros(3))[0]
+    np.testing.assert_allclose(np.diag(a - a_plain)[9:], -np.array([0.02, 0.05, 0.03]) / 0.01 / 2e-4)
+    x = np.concatenate([np.zeros(3), [0.1, -0.2, 0.3]])
+    drop = (rigid_limit_dynamics(plain, x, np.ones(3)) - rigid_limit_dynamics(arm, x, np.ones(3)))[3:]
+    assert np.all(drop * np.sign(x[3:]) > 0)  # friction opposes the motion
+    with pytest.raises(InputError, match="drive.Fc"):
+        to_mjcf(arm, timestep=1e-3)
+
+
 # --- the paper arm, link and motor encoders ------------------------------------------------------
 
 def test_paper_arm_drive_within_intervals_and_tolerances(paper, tmp_path):
@@ -272,7 +302,7 @@ def test_paper_arm_links_base_parameters(paper, tmp_path):
     equations fix the scale the link equations alone leave free). K, J, B stay within their 95 %
     intervals. The base parameters only within their 99.9 % ones: the encoders' quantisation
     errors of a periodic excitation repeat every period, a correlation no residual-based
-    covariance sees (on this log 6 of the 15 miss their 95 % interval, none its 99.9 %; with
+    covariance sees (on this log 3 of the 15 miss their 95 % interval, none its 99.9 %; with
     exact angles none misses; docs/identification.md)."""
     log = oracle.write_csv(paper, tmp_path / "log.csv")
     result = identify(log, "paper-sim1", links=True, validate=0.0)

@@ -280,5 +280,9 @@ def _identified_scenario(sc, drive: dict, source: str, method: str):
     provenance = dict(raw.get("provenance") or {})
     provenance["identified"] = (f"drive J, B, K{', Fc, friction_velocity' if 'Fc' in drive else ''} identified "
                                 f"by flexjoint identify ({method}) from {source}")
+    study = provenance.get("dt_study")
+    if isinstance(study, dict):  # a step-size study of the scenario's old drive
+        provenance["dt_study"] = {**study, "applies": False,
+                                  "applies_note": "this study is of the scenario before its drive was identified"}
     raw["provenance"] = provenance
     return validate_raw(raw)

@@ -11,9 +11,9 @@ from .result import Identification
 
 
 def validation_figure(result: Identification, path: Path) -> Path:
-    """Per joint (rows): logged and simulated motor angle, logged and simulated link angle,
-    and the motor-torque residual, over the held-out part; restarts from the measured state
-    as dotted lines."""
+    """Per joint (rows): logged and simulated motor angle; logged and simulated link angle; the
+    simulation's errors (the motor angle's times r, at the link); the motor-torque residual;
+    over the held-out part, restarts from the measured state as dotted lines."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -21,28 +21,37 @@ def validation_figure(result: Identification, path: Path) -> Path:
 
     v = result.validation
     n = result.n
-    fig, axes = plt.subplots(n, 3, figsize=(13, 1.9 * n + 1.0), sharex=True, squeeze=False)
+    r = np.asarray(result.drive["r"])
+    fig, axes = plt.subplots(n, 4, figsize=(16, 1.9 * n + 1.2), sharex=True, squeeze=False)
     for i in range(n):
         ax = axes[i]
-        ax[0].plot(v.t, v.theta[:, i], color="0.3", lw=1.6, label="logged")
+        ax[0].plot(v.t, v.theta[:, i], color="0.3", lw=1.8, label="logged")
         ax[0].plot(v.t, v.theta_sim[:, i], color="tab:red", lw=0.9, label="identified model")
         ax[0].set_ylabel(f"θ{i + 1} [rad]")
-        ax[0].set_title(f"motor angle, RMS error {v.rms['theta'][i]:.2g} rad", fontsize=9)
+        ax[1].plot(v.t, v.q_sim[:, i], color="tab:red", lw=0.9, label="identified model", zorder=3)
         if v.q is not None:
-            ax[1].plot(v.t, v.q[:, i], color="0.3", lw=1.6, label="logged")
-            ax[1].set_title(f"link angle, RMS error {v.rms['q'][i]:.2g} rad", fontsize=9)
-        else:
-            ax[1].set_title("link angle (simulated; no link encoder)", fontsize=9)
-        ax[1].plot(v.t, v.q_sim[:, i], color="tab:red", lw=0.9, label="identified model")
+            ax[1].plot(v.t, v.q[:, i], color="0.3", lw=1.8, label="logged", zorder=2)
         ax[1].set_ylabel(f"q{i + 1} [rad]")
-        ax[2].plot(v.t, v.tau_residual[:, i], color="tab:blue", lw=0.6)
+        ax[2].plot(v.t, r[i] * (v.theta[:, i] - v.theta_sim[:, i]), color="tab:purple", lw=0.8,
+                   label=f"r (θ − θ_sim), RMS {r[i] * v.rms['theta'][i]:.2g}")
+        if v.q is not None:
+            ax[2].plot(v.t, v.q[:, i] - v.q_sim[:, i], color="tab:green", lw=0.8,
+                       label=f"q − q_sim, RMS {v.rms['q'][i]:.2g}")
         ax[2].axhline(0.0, color="0.5", lw=0.6)
-        ax[2].set_ylabel(f"Δτ_m{i + 1} [N m]")
-        ax[2].set_title(f"motor torque residual, RMS {v.rms['tau'][i]:.2g} N m", fontsize=9)
-        for a in ax[:2]:
+        ax[2].set_ylabel("error [rad]")
+        ax[2].legend(fontsize=7, loc="upper left")
+        ax[3].plot(v.t, v.tau_residual[:, i], color="tab:blue", lw=0.5)
+        ax[3].axhline(0.0, color="0.5", lw=0.6)
+        ax[3].set_ylabel(f"Δτ_m{i + 1} [N m]")
+        ax[3].set_title(f"RMS {v.rms['tau'][i]:.2g} N m", fontsize=8)
+        for a in ax[:3]:
             for t in v.restarts[1:]:
-                a.axvline(t, color="0.7", lw=0.5, ls=":")
-    axes[0, 0].legend(fontsize=8, loc="best")
+                a.axvline(t, color="0.75", lw=0.5, ls=":")
+    titles = ["motor angle θ", "link angle q" + ("" if v.q is not None else " (simulated; no link encoder)"),
+              "simulation error (at the link)", "motor torque: logged − identified model"]
+    for a, title in zip(axes[0], titles):
+        a.set_title(title + (f"\n{a.get_title()}" if a.get_title() else ""), fontsize=9)
+    axes[0, 0].legend(fontsize=7, loc="best")
     for a in axes[-1]:
         a.set_xlabel("t [s]")
     fig.suptitle(f"Validation on held-out data ({v.t[0]:.3g}-{v.t[-1]:.3g} s): the identified model played back "
