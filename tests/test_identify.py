@@ -278,6 +278,25 @@ def test_paper_arm_drive_within_intervals_and_tolerances(paper, tmp_path):
     assert v is not None and v.t[0] >= 0.69 * paper["t"][-1]
     assert np.all(v.rms["tau"] < 1.5 * PAPER_NOISE)  # the torque residual is the sensor's noise
     assert np.all(v.rms["q"] < 0.01)
+    # the outputs: a runnable scenario with the identified drive, the report and its figure
+    from flexjoint import simulate
+    from flexjoint.identification.report import write_identification
+
+    paths = write_identification(result, tmp_path / "id")
+    assert paths["figure"].stat().st_size > 10_000
+    text = paths["report"].read_text()
+    assert "## Estimates" in text and "![validation](figures/validation.png)" in text and "| K_3 |" in text
+    identified = load_scenario(paths["scenario"], {"simulation.t_final": 0.05})
+    np.testing.assert_array_equal(identified.drive.K, [result[f"K_{i}"].value for i in (1, 2, 3)])
+    assert simulate(identified).status == "ok"
+    # the same log as Parquet gives the same estimates
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa_csv.read_csv(log), tmp_path / "log.parquet")
+    again = identify(tmp_path / "log.parquet", "paper-sim1", validate=0.3)
+    np.testing.assert_allclose(again.drive["K"], result.drive["K"], rtol=1e-12)
 
 
 def test_paper_arm_coulomb_friction(paper_friction, tmp_path):
@@ -437,6 +456,18 @@ def test_bad_options_are_one_line_exit_2(tmp_path, args, message):
     line = _cli_error(["identify", _csv(tmp_path, _synthetic()), "--scenario", "paper-sim1",
                        "--out", str(tmp_path / "out"), *args])
     assert message in line, line
+
+
+def test_a_singular_regressor_names_what_it_cannot_tell_apart():
+    from flexjoint.identification.statistics import check_rank
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(200, 4))
+    a[:, 3] = 2.0 * a[:, 1] - 0.5 * a[:, 2]  # B_2 = 2 J_2 - K_2 / 2 on these data
+    with pytest.raises(InputError, match="J_2, K_2, B_2 cannot be told apart") as info:
+        check_rank(a, ["J_1", "J_2", "K_2", "B_2"])
+    assert info.value.field == "DATA" and "1 direction(s) unexcited" in str(info.value)
+    assert check_rank(a[:, :3], ["J_1", "J_2", "K_2"]) < 10
 
 
 def test_bad_data_paths_are_one_line_exit_2(tmp_path):

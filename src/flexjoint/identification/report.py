@@ -89,8 +89,10 @@ def markdown(result: Identification, figure: str | None) -> str:
                   f"Jacobian's columns in batches), {c['iterations']} Jacobians, {c['substeps']} RK4 steps per "
                   f"sample, wall time {c['wall_time']:.3g} s. Optimizer: {c['message']}"]
     lines += ["", f"Derivatives and filters: {r.smoothing.describe()}.", "",
-              f"Condition number of the regressor (columns scaled to unit norm): **{r.condition_number:.4g}**; "
-              f"{fit.rows} equations, {fit.dof} degrees of freedom.", "", "## Estimates", "", r.table(), ""]
+              f"Condition number of the {'regressor' if r.method == 'linear' else 'output Jacobian'} (columns "
+              f"scaled to unit norm): **{r.condition_number:.4g}**; {fit.rows} equations, {fit.dof} degrees of "
+              f"freedom{'' if r.method == 'linear' else ' (segments - 1: the clusters)'}.", "", "## Estimates", "",
+              r.table(), ""]
     if r.friction_velocity is not None:
         lines += [f"Coulomb friction's smooth sign: ε = {', '.join(f'{v:.4g}' for v in r.friction_velocity)} rad/s "
                   "(given, not identified).", ""]

@@ -6,8 +6,9 @@ band, as the output-error fit does), restarting from the measured state every ``
 seconds: played back open loop, an arm drifts away from any log, because its rigid-body modes
 integrate the torque noise, so a restart keeps each stretch a test of the model, not of the
 noise. The motor-torque residual is what the identified motor equation misses with the
-measured motion, tau_m - (J theta'' + B theta' [+ Fc tanh] + r K (r theta - q)), with q the
-simulated link angle on motor-side data.
+measured motion, tau_m - (J theta'' + B theta' [+ Fc tanh] + r K (r theta - q)); without a link
+encoder the spring torque K (r theta - q) is the link's inverse dynamics along the measured
+motor motion, through the identified spring's deflection.
 """
 
 from __future__ import annotations
@@ -89,8 +90,11 @@ def validate(log, signals: Signals, arm: FlexibleArm, start: int, hold: str, mot
     sim = out.reshape(-1, out.shape[-1])
     q_sim, theta_sim = sim[:, :n], sim[:, 2 * n:3 * n]
     th, dth, ddth = (x[idx] for x in signals.theta[:3])
-    link = signals.q[0][idx] if signals.q is not None else q_sim
-    predicted = d.J * ddth + d.B * dth + d.r * d.K * (d.r * th - link)
+    if signals.q is not None:
+        spring = d.K * (d.r * th - signals.q[0][idx])
+    else:
+        spring = _link_torque(arm, signals, idx)
+    predicted = d.J * ddth + d.B * dth + d.r * spring
     if d.coulomb:
         predicted = predicted + friction_law(dth, SimpleNamespace(Fc=d.Fc, friction_velocity=d.friction_velocity))
     residual = log.tau[idx] - predicted
@@ -100,3 +104,17 @@ def validate(log, signals: Signals, arm: FlexibleArm, start: int, hold: str, mot
         rms["q"] = np.sqrt(np.nanmean((log.q[idx] - q_sim) ** 2, axis=0))
     return Validation(log.t[idx], log.theta[idx], theta_sim, None if log.q is None else log.q[idx], q_sim, residual,
                       log.t[starts], rms, length / sm.rate)
+
+
+def _link_torque(arm: FlexibleArm, signals: Signals, idx: np.ndarray) -> np.ndarray:
+    """Without a link encoder, the spring torque K (r theta - q) along the measured motor
+    motion from the link equation: the link's inverse dynamics at q = r theta - delta, with
+    the deflection delta = tau_link / K of the first pass (rigid, q = r theta)."""
+    from .derivatives import savgol
+    from .regressor import link_torques
+
+    d = arm.drive
+    phi = [d.r * x for x in signals.theta[:3]]
+    delta = link_torques(arm.rigid, *phi) / d.K
+    rates = [delta] + [savgol(delta, signals.smoothing, k) for k in (1, 2)]
+    return link_torques(arm.rigid, *(p[idx] - r[idx] for p, r in zip(phi, rates)))
