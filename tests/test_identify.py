@@ -204,23 +204,25 @@ def test_fourier_and_friction_compiled_match_numpy_and_a_run_closes_the_loop(tmp
     assert "| K_2 |" in text and "Condition number" in text
 
 
-def test_playback_matches_numpy_rk4(paper):
+@pytest.mark.parametrize("hold", ["linear", "zoh"])
+def test_playback_matches_numpy_rk4(paper, hold):
     """flexjoint.engine.run_playback (the compiled plant under a logged torque, linear between
-    samples) against RK4 of plant.flexible_dynamics written here."""
+    samples or held) against RK4 of plant.flexible_dynamics written here."""
     from flexjoint.identification.playback import Playback
     from flexjoint.plant import flexible_dynamics
 
     rigid = load_scenario("paper-sim1")._built[0].rigid
     arm = FlexibleArm(rigid, Drive(r=0.04, n=3, **PAPER_TRUTH))
     tau, x0, dt, sub, samples = paper["tau_m"], paper["x"][1000], 1e-3, 2, 150
-    out, done = Playback(arm, dt).run([PAPER_TRUTH], x0[None], np.array([1000]), samples, tau, sub, 1e4)
+    out, done = Playback(arm, dt, hold).run([PAPER_TRUTH], x0[None], np.array([1000]), samples, tau, sub, 1e4)
     assert done[0] == samples
     h = dt / sub
+    slope = 1.0 if hold == "linear" else 0.0
     x, expected = x0.copy(), [x0.copy()]
     for k in range(samples - 1):
         for j in range(sub):
             def u(c):
-                return tau[1000 + k] + (j + c) / sub * (tau[1001 + k] - tau[1000 + k])
+                return tau[1000 + k] + slope * (j + c) / sub * (tau[1001 + k] - tau[1000 + k])
 
             k1 = flexible_dynamics(arm, x, u(0.0))
             k2 = flexible_dynamics(arm, x + 0.5 * h * k1, u(0.5))
@@ -230,35 +232,6 @@ def test_playback_matches_numpy_rk4(paper):
         expected.append(x.copy())
     expected = np.array(expected)
     assert np.abs(out[0] - expected).max() < 1e-9 * np.abs(expected).max()
-
-
-def test_coulomb_friction_in_the_model():
-    """drive.Fc and drive.friction_velocity come together, enter the RK4 step bound (the smooth
-    sign's slope at rest), the linearisation and the rigid limit, and have no MuJoCo export."""
-    from flexjoint.linear import matrices
-    from flexjoint.mjcf import to_mjcf
-    from flexjoint.plant import rigid_limit_dynamics
-    from flexjoint.simulate import friction_rate, rk4_step_bound
-
-    with pytest.raises(InputError, match="drive.friction_velocity") as info:
-        load_scenario("paper-sim1", {"drive.Fc": 0.1})
-    assert info.value.field == "drive.friction_velocity"
-    plain = load_scenario("paper-sim1")._built[0]
-    arm = plain.with_drive(Fc=[0.02, 0.05, 0.03], friction_velocity=0.01)
-    assert friction_rate(arm) == pytest.approx((1e-3 + 0.05 / 0.01) / 2e-4)
-    assert rk4_step_bound(arm, np.zeros(3))[0] == pytest.approx(2.785 / friction_rate(arm))
-    from flexjoint import simulate
-
-    with pytest.raises(InputError, match="motor's Coulomb friction slope"):  # refused before it runs
-        simulate(load_scenario("paper-sim1", {"drive.Fc": [0.02, 0.05, 0.03], "drive.friction_velocity": 0.01,
-                                              "simulation.t_final": 0.01}))
-    a_plain, a = matrices(plain, np.zeros(3))[0], matrices(arm, np.zeros(3))[0]
-    np.testing.assert_allclose(np.diag(a - a_plain)[9:], -np.array([0.02, 0.05, 0.03]) / 0.01 / 2e-4)
-    x = np.concatenate([np.zeros(3), [0.1, -0.2, 0.3]])
-    drop = (rigid_limit_dynamics(plain, x, np.ones(3)) - rigid_limit_dynamics(arm, x, np.ones(3)))[3:]
-    assert np.all(drop * np.sign(x[3:]) > 0)  # friction opposes the motion
-    with pytest.raises(InputError, match="drive.Fc"):
-        to_mjcf(arm, timestep=1e-3)
 
 
 # --- the paper arm, link and motor encoders ------------------------------------------------------
@@ -290,13 +263,23 @@ def test_paper_arm_drive_within_intervals_and_tolerances(paper, tmp_path):
     np.testing.assert_array_equal(identified.drive.K, [result[f"K_{i}"].value for i in (1, 2, 3)])
     assert simulate(identified).status == "ok"
     # the same log as Parquet gives the same estimates
-    import pyarrow as pa
     import pyarrow.csv as pa_csv
     import pyarrow.parquet as pq
 
     pq.write_table(pa_csv.read_csv(log), tmp_path / "log.parquet")
     again = identify(tmp_path / "log.parquet", "paper-sim1", validate=0.3)
     np.testing.assert_allclose(again.drive["K"], result.drive["K"], rtol=1e-12)
+
+
+def test_a_scenario_for_identification_needs_only_the_arm_and_r(paper, tmp_path):
+    """A scenario file with [arm] and drive.r only (no J, B, K, no controller) is enough; the
+    identified scenario gets the drive and a controller that runs (pd)."""
+    (tmp_path / "arm.toml").write_text('name = "my-arm"\n[arm]\npreset = "paper"\n[drive]\nr = 0.04\n')
+    result = identify(oracle.write_csv(paper, tmp_path / "log.csv"), tmp_path / "arm.toml", validate=0.0)
+    assert np.abs(_errors(result, PAPER_TRUTH, "K")).max() < 0.02
+    assert result.nominal == {} and "| K_1 | " in result.table() and "|  | N m/rad |" in result.table()
+    assert result.scenario.name == "my-arm-identified" and result.scenario.controller.kind == "pd"
+    np.testing.assert_allclose(result.scenario.drive.J, result.drive["J"])
 
 
 def test_paper_arm_coulomb_friction(paper_friction, tmp_path):

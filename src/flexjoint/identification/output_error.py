@@ -75,7 +75,7 @@ class OutputErrorFit:
 
 
 def segment_states(signals: Signals, r: np.ndarray, drive: dict, starts: np.ndarray,
-                   eps: np.ndarray | None) -> np.ndarray:
+                   eps: np.ndarray | None = None) -> np.ndarray:
     """Plant states at the samples ``starts`` from motor-side signals: theta, theta' measured,
     and q = r theta - delta, q' = r theta' - delta', with r K delta = tau_m - J theta'' -
     B theta' [- Fc tanh(theta' / eps)] (the motor equation) and its time derivative."""

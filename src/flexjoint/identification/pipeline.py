@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 
@@ -251,8 +252,7 @@ def identify(data, scenario=None, *, friction: str | None = None, links: bool = 
         if motor_only:
             from .output_error import segment_states
 
-            def states(starts):
-                return segment_states(signals, drive["r"], drive, starts, eps)
+            states = functools.partial(segment_states, signals, drive["r"], drive, eps=eps)
         validation = run_validation(log, signals, model, stop, hold, states)
     return Identification(method, fit.estimates, drive, fit.condition_number, warnings, identified, nominal,
                           log.source, (float(log.t[0]), float(log.t[stop - 1])), held, smoothing, fit, validation,
