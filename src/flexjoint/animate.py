@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -116,8 +117,18 @@ def animate(t: np.ndarray, q: np.ndarray, q_ref: np.ndarray, rigid, path: str | 
     return path
 
 
-def animate_run(run_dir: str | Path, out: str | Path, fps: int = 20, speed: float = 1.0) -> Path:
-    """:func:`animate` of a ``flexjoint run`` folder: its ``scenario.toml`` gives the arm, its
+class RunFolder(NamedTuple):
+    """What a ``flexjoint run`` folder holds for drawing its arm."""
+
+    scenario: object  #: the run's Scenario (``scenario.toml``)
+    rigid: object  #: its RigidArm
+    t: np.ndarray  #: (N,) s
+    q: np.ndarray  #: (N, n) link angles, rad
+    q_ref: np.ndarray  #: (N, n) reference angles, rad
+
+
+def read_run(run_dir: str | Path) -> RunFolder:
+    """The arm and motion of a ``flexjoint run`` folder: its ``scenario.toml`` gives the arm, its
     ``timeseries.csv`` the motion."""
     import csv
 
@@ -141,4 +152,10 @@ def animate_run(run_dir: str | Path, out: str | Path, fps: int = 20, speed: floa
         q_ref = data[:, [col[f"q_ref_{j + 1}"] for j in range(n)]]
     except KeyError as exc:
         raise InputError("RUN_DIR", f"{run_dir / 'timeseries.csv'} has no column {exc.args[0]}") from None
-    return animate(data[:, col["t"]], q, q_ref, rigid, out, fps=fps, speed=speed, title=scenario.name)
+    return RunFolder(scenario, rigid, data[:, col["t"]], q, q_ref)
+
+
+def animate_run(run_dir: str | Path, out: str | Path, fps: int = 20, speed: float = 1.0) -> Path:
+    """:func:`animate` of a ``flexjoint run`` folder (:func:`read_run`)."""
+    run = read_run(run_dir)
+    return animate(run.t, run.q, run.q_ref, run.rigid, out, fps=fps, speed=speed, title=run.scenario.name)

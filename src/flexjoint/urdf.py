@@ -83,15 +83,14 @@ def _reductions(robot) -> dict[str, float]:
     return out
 
 
-def read_tree(path: str | Path):
-    """Parse a URDF file into the parser-neutral tree of :mod:`flexjoint.chain`: ``(bodies,
-    edges, reductions)``.
+def parse(path: str | Path):
+    """The ``urdf_parser_py`` robot of a URDF file (links with their inertials and visuals,
+    joints, materials, transmissions).
 
     Raises
     ------
     InputError
-        A missing or unreadable file, malformed XML, a required attribute missing, a joint naming
-        a link the file does not have.
+        A missing or unreadable file, malformed XML, a required attribute missing.
     """
     path = Path(path)
     file = str(path)
@@ -109,6 +108,20 @@ def read_tree(path: str | Path):
     except (core.ParseError, ValueError, TypeError, AttributeError, KeyError) as exc:
         message = str(exc).strip().replace("\n", " ")
         raise InputError("arm.urdf", f"{file} is not a valid URDF: {message}") from None
+    return robot
+
+
+def read_tree(path: str | Path):
+    """Parse a URDF file into the parser-neutral tree of :mod:`flexjoint.chain`: ``(bodies,
+    edges, reductions)``.
+
+    Raises
+    ------
+    InputError
+        As :func:`parse`, and a joint naming a link the file does not have.
+    """
+    file = str(Path(path))
+    robot = parse(path)
     bodies = {link.name: _body(link, file) for link in robot.links}
     edges = []
     for j in robot.joints:
