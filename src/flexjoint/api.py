@@ -72,4 +72,6 @@ def simulate(scenario: Scenario | str, warn: bool = True) -> SimulationResult:
     result.meta["scenario"] = scenario.name
     result.meta["r"] = arm.drive.r.tolist()
     result.meta["controller"] = getattr(controller, "name", type(controller).__name__)
+    if scenario.arm.urdf is not None:  # for result.view(), which draws the file's meshes
+        result.meta["robot_file"] = scenario.arm.urdf
     return result

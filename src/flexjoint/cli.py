@@ -369,6 +369,30 @@ def animate_cmd(run_dir, out, fps, speed) -> None:
     click.echo(f"animation: {path}")
 
 
+@main.command("view", epilog="""\b
+Examples:
+  flexjoint view results/paper-sim1                     (writes results/paper-sim1/arm.html)
+  flexjoint view results/panda-elastic --out panda.html --max-faces 20000
+docs/view.md describes the page.""")
+@click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The page, .html [default: RUN_DIR/arm.html].")
+@click.option("--fps", type=click.IntRange(1, 120), default=30, show_default=True,
+              help="Poses recorded per simulated second.")
+@click.option("--max-faces", "max_faces", type=click.IntRange(min=0), default=None,
+              help="Triangles kept of a robot's meshes, all together [default: 60000; 0: every triangle].")
+@click.option("--sticks", is_flag=True, help="Draw link cylinders and joint axes even for a robot file with meshes.")
+def view_cmd(run_dir, out, fps, max_faces, sticks) -> None:
+    """Write the arm of the flexjoint run in RUN_DIR as one HTML page for the browser: the run
+    animated in 3D (a robot file's meshes, or link cylinders and joint axes), the reference pose
+    as a ghost, a time slider and play/pause. It opens from disk, without a server."""
+    from .view import MAX_FACES, view_run
+
+    path, page = view_run(run_dir, out, fps=fps, sticks=sticks, max_faces=MAX_FACES if max_faces is None else max_faces)
+    click.echo(f"view: {path} ({path.stat().st_size / 1e6:.1f} MB, {page.frames} frames"
+               + (f", {page.faces} mesh triangles" if page.faces else "") + "); open it in a browser")
+
+
 @main.command("sweep-summary")
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--metric", "metrics", multiple=True, metavar="NAME",

@@ -147,6 +147,24 @@ class SimulationResult:
         return animate(self.t, self.q, self.q_ref, self.arm.rigid, path, fps=fps, speed=speed,
                        title=str(self.meta.get("scenario", "")))
 
+    def view(self, path=None, **options):
+        """The run in the browser: an :class:`~flexjoint.view.ArmView` page (shown inline in
+        Jupyter) of the arm animated in 3D, the reference pose as a ghost, with a time slider and
+        play/pause; written to ``path`` (``.html``) if given. ``options``: ``fps``, ``sticks``,
+        ``max_faces``, ``title`` (:func:`flexjoint.view.view`). Needs the ``view`` extra."""
+        from .errors import InputError
+        from .view import html_path, view
+
+        if path is not None:
+            html_path(path)
+        if self.arm is None:
+            raise InputError("arm", "this result does not carry its arm; use flexjoint.view.view(t, q, q_ref, rigid)")
+        options.setdefault("title", str(self.meta.get("scenario", "")))
+        page = view(self.t, self.q, self.q_ref, self.arm.rigid, robot_file=self.meta.get("robot_file"), **options)
+        if path is not None:
+            page.save(path)
+        return page
+
     @cached_property
     def metrics(self) -> dict:
         """MISE, per-joint RMS and max |e|, per-joint max |tau_m| (see :mod:`flexjoint.metrics`)."""
