@@ -152,7 +152,7 @@ def _frames(t: np.ndarray, fps: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _caption(title: str, lines: list[str]) -> str:
     body = "<br>".join(html_lib.escape(s) for s in lines)
-    return ('<div id="flexjoint-caption" style="position:fixed;top:10px;right:12px;z-index:5;max-width:28em;'
+    return ('<div id="flexjoint-caption" style="position:fixed;bottom:52px;left:12px;z-index:5;max-width:30em;'
             'font:13px/1.4 system-ui,sans-serif;color:#222;background:rgba(255,255,255,.88);padding:6px 10px;'
             f'border-radius:6px;pointer-events:none"><b>{html_lib.escape(title)}</b><br>{body}</div>')
 
