@@ -243,3 +243,27 @@ def test_result_view_shows_inline_in_jupyter(tmp_path):
     assert html_lib.unescape(shown.split('srcdoc="', 1)[1].split('" width=', 1)[0]) == page.html
     with pytest.raises(InputError, match="give an .html file"):
         result.view(tmp_path / "r.gif")
+
+
+def test_a_run_that_turns_non_finite_is_shown_up_to_there():
+    t = np.linspace(0.0, 1.0, 11)
+    q = smooth_move(np.zeros(3), [1.0, 0.5, 0.2], t)
+    q[6:] = np.nan
+    page = view(t, q, q, paper_rigid_arm(), fps=10)
+    assert page.frames == 6 and "the run turns non-finite at t = 0.6 s: shown up to there" in page.html
+    assert recording(page.html)["durationSeconds"] == pytest.approx(0.5)
+    with pytest.raises(InputError, match="view: the run has no finite sample"):
+        view(t, np.full_like(q, np.nan), q, paper_rigid_arm())
+    with pytest.raises(InputError, match=r"--fps: must be a whole number"):
+        view(t, q, q, paper_rigid_arm(), fps=0)
+
+
+def test_collada_without_pycollada_says_what_to_install(monkeypatch):
+    from flexjoint import meshes
+
+    monkeypatch.setitem(sys.modules, "collada", None)
+    meshes._read.cache_clear()
+    link = resolve("example-robot-data:panda_description/meshes/visual/link1.dae")
+    with pytest.raises(InputError, match=r"link1.dae: COLLADA meshes need pycollada: pip install 'flexjoint\[view\]'"):
+        meshes.read_mesh(link)
+    meshes._read.cache_clear()

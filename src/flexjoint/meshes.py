@@ -51,6 +51,11 @@ def _colour(mesh) -> tuple | None:
 @functools.lru_cache(maxsize=64)
 def _read(path: str, stamp: tuple) -> tuple[Part, ...]:
     trimesh = _trimesh()
+    if path.lower().endswith(".dae"):
+        try:
+            import collada  # noqa: F401  (trimesh reads COLLADA through it)
+        except ImportError:
+            raise InputError("mesh", f"{path}: COLLADA meshes need pycollada: pip install 'flexjoint[view]'") from None
     try:
         scene = trimesh.load(path, force="scene")
     except Exception as exc:  # trimesh raises what its loaders raise: say which file, and why

@@ -206,7 +206,8 @@ def view(t: np.ndarray, q: np.ndarray, q_ref: np.ndarray, rigid, *, robot_file: 
     html = _record(viser, fig, parts, times, arm, ghost)
     if fig.note:
         lines.append(fig.note)
-    lines.append(f"t = {times[0]:.3g} to {times[-1]:.3g} s, simulated (slider below; space: play/pause)")
+    lines.append(f"t = {times[0]:.3g} to {times[-1]:.3g} s, simulated (slider below; space: play/pause)"
+                 + (f"; the slider counts from {times[0]:.3g} s" if times[0] != 0 else ""))
     title = title or rigid.name
     html = html.replace("<title>Viser</title>", f"<title>{html_lib.escape(title)} · flexjoint</title>", 1)
     cut = html.rindex("</body>")
