@@ -253,3 +253,24 @@ def test_fourier_reference_errors_name_the_field(overrides, field, message):
         load_scenario("paper-sim1", overrides)
     if field is not None:
         assert info.value.field == field
+
+
+def test_the_key_reference_is_written_from_the_schema():
+    """The site's "Scenario keys" page comes from the schema: every field of every section and of
+    every controller part is there, with its meaning."""
+    from flexjoint.control.registry import builtin
+    from flexjoint.scenario import _SECTIONS
+    from flexjoint.scenario_keys import SECTIONS, markdown
+
+    text = markdown()
+    for section in SECTIONS:
+        if section == "controller":
+            continue
+        for name in _SECTIONS[section].model_fields:
+            assert f"| `{section}.{name}` |" in text or _SECTIONS[section].model_fields[name].annotation is None
+    for kind, cls in builtin().items():
+        assert f"| `{kind}` |" in text
+        for name in cls.Params.model_fields:
+            assert f"| `controller.{name}` |" in text
+    rows = [ln for ln in text.splitlines() if ln.startswith("| `") and ln.count("|") == 5]
+    assert rows and all(not ln.rstrip().endswith("|  |") for ln in rows)  # every key says what it is

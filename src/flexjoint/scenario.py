@@ -50,13 +50,13 @@ class _Strict(BaseModel):
 
 
 class LinkSpec(_Strict):
-    d: float
-    a: float
-    alpha: float
+    d: float = Field(description="standard DH offset along z_(i-1), m")
+    a: float = Field(description="standard DH length along x_i, m")
+    alpha: float = Field(description="standard DH twist about x_i, rad")
     mass: PositiveFloat = Field(description="kg")
     com: list[float] = Field(min_length=3, max_length=3, description="m, in frame i")
     inertia: list[float] | list[list[float]] = Field(description="kg m^2 about the COM, frame-i axes")
-    offset: float = 0.0
+    offset: float = Field(default=0.0, description="joint angle offset, rad (the link turns by q + offset)")
 
 
 #: Largest gravity accepted, m/s^2 (100 g: beyond it a scenario is a typo, not an arm).
@@ -64,8 +64,9 @@ MAX_GRAVITY = 981.0
 
 
 class ArmSpec(_Strict):
-    preset: Literal["paper", "planar-two-link", "puma560-3links"] | None = None
-    links: list[LinkSpec] | None = None
+    preset: Literal["paper", "planar-two-link", "puma560-3links"] | None = Field(
+        default=None, description="a built-in arm (default paper, unless links or urdf are given)")
+    links: list[LinkSpec] | None = Field(default=None, description="a DH table, one entry per link (below)")
     urdf: str | None = Field(default=None, description="robot file, relative to the scenario file, or "
                                                        "example-robot-data:<path>")
     base: str | None = Field(default=None, description="the chain's base link in the robot file (default: the root)")
@@ -123,7 +124,8 @@ REFERENCE_PARAMS = {
 
 
 class ReferenceSpec(_Strict):
-    kind: Literal["cubic", "quintic", "septic", "sine", "fourier"] = "cubic"
+    kind: Literal["cubic", "quintic", "septic", "sine", "fourier"] = Field(default="cubic", description="the "
+                                                                                          "trajectory's form")
     q0: float | list[float] | None = Field(default=None, description="start, rad (rest-to-rest kinds)")
     q1: float | list[float] | None = Field(default=None, description="end, rad (rest-to-rest kinds)")
     duration: PositiveFloat | None = Field(default=None, description="s (rest-to-rest kinds)")
@@ -192,7 +194,7 @@ class PayloadSpec(_Strict):
 class DisturbanceSpec(_Strict):
     """External link-side torque phi of eq. (39)."""
 
-    kind: Literal["none", "constant", "step", "sine"] = "none"
+    kind: Literal["none", "constant", "step", "sine"] = Field(default="none", description="the disturbance's form")
     amplitude: float | list[float] = Field(default=0.0, description="N m per joint")
     start: NonNegFloat = Field(default=0.0, description="s (step)")
     frequency: PositiveFloat = Field(default=1.0, description="Hz (sine)")
@@ -216,7 +218,8 @@ class NoiseSpec(_Strict):
     dq: PerJointNonNeg = Field(default=0.0, description="rad/s")
     theta: PerJointNonNeg = Field(default=0.0, description="rad (motor side)")
     dtheta: PerJointNonNeg = Field(default=0.0, description="rad/s (motor side)")
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0)] = Field(default=0, description="seed of the draws (one per step, or per "
+                                                                      "control period)")
 
     @property
     def active(self) -> bool:
@@ -235,15 +238,17 @@ class ActuatorSpec(_Strict):
 
 
 class SimulationSpec(_Strict):
-    engine: Literal["fast", "reference"] = "fast"
-    solver: Literal["rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"] = "rk4"
-    dt: PositiveFloat = 1e-3
-    t_final: PositiveFloat = 20.0
-    output_dt: PositiveFloat | None = None
+    engine: Literal["fast", "reference"] = Field(default="fast", description="fast: the compiled loop; reference: "
+                                                                             "the NumPy path it is tested against")
+    solver: Literal["rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"] = Field(
+        default="rk4", description="fixed-step RK4, or a scipy solve_ivp method")
+    dt: PositiveFloat = Field(default=1e-3, description="the RK4 step (an adaptive solver's output spacing), s")
+    t_final: PositiveFloat = Field(default=20.0, description="the simulated time, s")
+    output_dt: PositiveFloat | None = Field(default=None, description="spacing of the stored samples, s (default dt)")
     control_rate: PositiveFloat | None = Field(default=None, description="Hz; sampled control with ZOH")
-    rtol: PositiveFloat = 1e-8
-    atol: PositiveFloat = 1e-10
-    max_step: PositiveFloat = 1e-3
+    rtol: PositiveFloat = Field(default=1e-8, description="relative tolerance (adaptive solvers)")
+    atol: PositiveFloat = Field(default=1e-10, description="absolute tolerance (adaptive solvers)")
+    max_step: PositiveFloat = Field(default=1e-3, description="largest step, s (adaptive solvers)")
     max_state: float = Field(default=1e4, gt=0, allow_inf_nan=True,
                              description="runaway limit on |state| (inf: no limit; a non-finite state still "
                                          "ends the run)")
@@ -261,9 +266,9 @@ class SimulationSpec(_Strict):
 class Scenario(_Strict):
     """A validated, immutable scenario. ``model_dump()`` gives the resolved dictionary."""
 
-    name: str
-    description: str = ""
-    provenance: dict[str, Any] = {}
+    name: str = Field(description="the scenario's name (the file's stem by default)")
+    description: str = Field(default="", description="one line, for flexjoint list")
+    provenance: dict[str, Any] = Field(default={}, description="where each value comes from (free-form table)")
     arm: ArmSpec = ArmSpec()
     drive: DriveSpec
     initial: InitialSpec = InitialSpec()

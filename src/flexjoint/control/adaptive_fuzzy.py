@@ -31,7 +31,7 @@ class AdaptiveFuzzyParams(LawParams):
     """Keys both adaptive fuzzy laws take (shared when both run: one k1, k2, Q, ...)."""
 
     k1: float = Field(default=5.0, gt=0, description="designed error dynamics, eq. (27)/(48)")
-    k2: float = Field(default=200.0, gt=0)
+    k2: float = Field(default=200.0, gt=0, description="designed error dynamics, eq. (27)/(48): e'' + k1 e' + k2 e")
     Q: list[list[float]] = Field(default=[[1.0, 0.0], [0.0, 1.0]], description="Q of eq. (32)")
     sigma: float = Field(default=0.3, gt=0, description="width of the Z set, eq. (22)")
     sigma_mod: float = Field(default=0.0, ge=0, description="sigma-modification leak, 1/s (0: paper's law)")

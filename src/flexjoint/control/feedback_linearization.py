@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from pydantic import Field
 
 from ..dynamics import mass_and_bias
 from ..errors import InputError
@@ -15,8 +16,8 @@ from .law import CompiledPart, LawParams, ModelBasedLaw, PerJointPositive
 
 
 class FLParams(LawParams):
-    kp: PerJointPositive = 200.0
-    kd: PerJointPositive = 5.0
+    kp: PerJointPositive = Field(default=200.0, description="position gain of eq. (17), 1/s^2")
+    kd: PerJointPositive = Field(default=5.0, description="rate gain of eq. (17), 1/s")
 
 
 @dataclass(frozen=True)

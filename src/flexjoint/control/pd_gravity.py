@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import Field
 
 from ..dynamics import gravity
 from ..errors import InputError
@@ -40,8 +41,8 @@ from .law import CompiledPart, LawParams, ModelBasedLaw, PerJointNonNeg, PerJoin
 
 
 class PDParams(LawParams):
-    pd_kp: PerJointPositive = 2000.0
-    pd_kd: PerJointNonNeg = 100.0
+    pd_kp: PerJointPositive = Field(default=2000.0, description="motor position gain, N m/rad")
+    pd_kd: PerJointNonNeg = Field(default=100.0, description="motor rate gain, N m s/rad")
 
 
 def _motor_reference(model: FlexibleArm, ref: RefSample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

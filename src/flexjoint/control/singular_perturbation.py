@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from pydantic import Field
 
 from ..dynamics import mass_and_bias
 from ..model import FlexibleArm
@@ -34,7 +35,7 @@ from .law import CompiledPart, ModelBasedLaw, PerJointNonNeg
 
 
 class SPParams(FLParams):
-    kv: PerJointNonNeg = 20.0
+    kv: PerJointNonNeg = Field(default=20.0, description="deflection-rate damping of the fast subsystem, N m s/rad")
 
 
 @dataclass(frozen=True)
