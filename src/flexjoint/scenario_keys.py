@@ -62,20 +62,21 @@ def _type(annotation) -> str:
 
 
 def _default(info) -> str:
-    if info.default is PydanticUndefined:
+    if info.default is PydanticUndefined and info.default_factory is None:
         return "required"
-    if info.default_factory is not None:
-        return f"`{info.default_factory()!r}`"
-    return "—" if info.default is None else f"`{info.default!r}`"
+    value = info.default_factory() if info.default_factory is not None else info.default
+    if isinstance(value, BaseModel):
+        return "below"
+    return "—" if value is None else f"`{value!r}`"
 
 
 def _rows(model: type[BaseModel], prefix: str) -> list[str]:
     out = []
     for name, info in model.model_fields.items():
         annotation = info.annotation
-        if isinstance(annotation, type) and issubclass(annotation, BaseModel) and name not in ("controller",):
-            continue
         out.append(f"| `{prefix}{name}` | {_type(annotation)} | {_default(info)} | {(info.description or '').strip()} |")
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):  # a table of its own keys
+            out += _rows(annotation, f"{prefix}{name}.")
     return out
 
 

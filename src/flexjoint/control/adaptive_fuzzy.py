@@ -23,8 +23,8 @@ Weights = float | list[float] | list[list[float]]
 class FuzzyScaling(LawParams):
     """Input scaling of a fuzzy basis: x / ``x`` and x' / ``dx`` enter the universe [-1, 1]."""
 
-    x: float = Field(default=1.0, gt=0)
-    dx: float = Field(default=1.0, gt=0)
+    x: float = Field(default=1.0, gt=0, description="the error that maps to the universe's edge, rad")
+    dx: float = Field(default=1.0, gt=0, description="the error rate that maps to the universe's edge, rad/s")
 
 
 class AdaptiveFuzzyParams(LawParams):

@@ -49,7 +49,8 @@ def _initial_weights(value, n: int, label: str) -> np.ndarray:
 class CompensatorParams(AdaptiveFuzzyParams):
     gamma: PerJointPositive = Field(default=10.0, description="adaptation gain of law (35), per joint")
     f0: Weights = Field(default=0.0, description="initial weights (a number, or n x 9)")
-    compensator_scale: FuzzyScaling = FuzzyScaling()
+    compensator_scale: FuzzyScaling = Field(default=FuzzyScaling(), description="input scaling of the "
+                                                                                    "compensator's fuzzy basis")
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ from .lyapunov import lyapunov_p
 class DecentralizedParams(AdaptiveFuzzyParams):
     alpha: PerJointPositive = Field(default=5000.0, description="adaptation gain of law (55), per joint")
     y0: Weights = Field(default=0.0, description="initial weights (a number, or n x 9)")
-    dafc_scale: FuzzyScaling = FuzzyScaling()
+    dafc_scale: FuzzyScaling = Field(default=FuzzyScaling(), description="input scaling of the decentralized "
+                                                                           "law's fuzzy basis")
 
 
 @dataclass(frozen=True)
