@@ -146,7 +146,7 @@ def section_design(out: list[str]) -> None:
     dx2 = sorted({g(r["controller.dafc_scale.dx"]) for r in ok2})
     spread = max((max(v) / min(v) - 1 for v in _groups(ok2, ("drive.K", "controller.Q")).values()), default=0.0)
     out.append(f"So Q moves paper-sim1's MISE by orders of magnitude: Q enters law (35) through P of (32), "
-               f"and a larger Q[0][0] makes the compensator adapt harder and MISE rise. The input scaling matters less: paper-sim1's "
+               f"and a larger `Q[0][0]` makes the compensator adapt harder and MISE rise. The input scaling matters less: paper-sim1's "
                f"{len(bad1)} unstable runs are all at K = {', '.join(k1)} with dx = {', '.join(dx1)}. paper-sim2 is "
                f"stable only at K = {', '.join(k2)} and only with dx = {', '.join(dx2)}; at a given K and Q its "
                f"MISE changes by at most {100 * spread:.1f} % across the x scalings.\n")
@@ -199,11 +199,11 @@ def section_common_q(out: list[str]) -> int:
                "and max |tau_m| <= 6 N m.\n")
     s1_ok = [k for k in t1 if meets(t1[k], "sim1")]
     s2_stable = [k for k in t2 if ok(t2[k])]
-    out.append(f"- paper-sim1 meets its target with {len(s1_ok)} of these (Q, drive) pairs, all with Q[0][0] >= "
+    out.append(f"- paper-sim1 meets its target with {len(s1_ok)} of these (Q, drive) pairs, all with `Q[0][0]` >= "
                f"{g(min(json.loads(k[1])[0][0] for k in s1_ok)) if s1_ok else '-'}.")
-    out.append(f"- paper-sim2 is stable in {len(s2_stable)} of {len(t2)}, all with Q[0][0] <= "
-               f"{g(max(json.loads(k[1])[0][0] for k in s2_stable)) if s2_stable else '-'} and Q[1][1] = 1; "
-               "at Q[1][1] = 10 every run diverges. Its stability is not monotone in Q: on the same drive, "
+    out.append(f"- paper-sim2 is stable in {len(s2_stable)} of {len(t2)}, all with `Q[0][0]` <= "
+               f"{g(max(json.loads(k[1])[0][0] for k in s2_stable)) if s2_stable else '-'} and `Q[1][1]` = 1; "
+               "at `Q[1][1]` = 10 every run diverges. Its stability is not monotone in Q: on the same drive, "
                "Q = diag(40, 1) can be stable where diag(30, 1) is not.\n")
     out.append("| K | J | r | Q | sim1 MISE | sim2 status | sim2 MISE | sim2 max abs tau_m |")
     out.append("|---|---|---|---|---|---|---|---|")
