@@ -17,7 +17,7 @@ hooks:
 plugins:
   - search
   - mkdocs-jupyter:
-      include: ["notebooks/*.ipynb"]
+      include: ["*.ipynb"]
       execute: !ENV [FLEXJOINT_DOCS_EXECUTE, true]
       allow_errors: false
       include_source: true
