@@ -228,3 +228,22 @@ def test_the_documented_sweep_of_a_user_law_runs_from_any_folder(tmp_path, monke
     sc = load_scenario(scenario, {"controller.kp": 1500.0, "simulation.t_final": 0.05})
     assert sc.controller.kind == f"{DOCS / 'my_laws.py'}:MyPD"
     assert simulate(sc).status == "ok"
+
+
+def test_a_law_defined_without_a_file_is_named_by_its_source():
+    """A law defined in a notebook cell or by exec has no file to hash: two such laws of the same
+    name but other code are two structures, the same code twice one (a stale module is never
+    reused for an edited cell)."""
+    from flexjoint.control.law import law_identity
+
+    def define(gain: str):
+        code = ("from flexjoint.control import Law, LawParams\n\n\nclass Cell(Law):\n    class Params(LawParams):\n"
+                "        pass\n\n    def law(self, t, y, ref, p, m, z):\n        return " + gain + " * (ref.q - y.q)\n")
+        namespace: dict = {}
+        exec(compile(code, "<cell>", "exec"), namespace)
+        return namespace["Cell"]
+
+    arm = presets.paper_arm()
+    one, two, again = (define(g)(arm) for g in ("10.0", "20.0", "10.0"))
+    assert law_identity(one.law) != law_identity(two.law)
+    assert law_identity(one.law) == law_identity(again.law)

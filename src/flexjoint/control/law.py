@@ -138,28 +138,41 @@ def _file_digest(path: str, mtime: int, size: int) -> str:
 USER_MODULE_PREFIX = "flexjoint_user_"
 
 
-def _module_identity(module: str) -> str:
+def _module_identity(module: str | None) -> str:
     # a user's file counts by its name and source, not by where it lies
+    module = str(module)
     if module.startswith(USER_MODULE_PREFIX):
         return "user:" + module[len(USER_MODULE_PREFIX):].partition("_")[2]
     return module
 
 
+def _source_digest(fn, owner) -> str:
+    """The hash of the source a law is compiled from: its file's, or, for a law defined where no
+    file holds it (a notebook cell, ``exec``), its class's source text, else its code object's."""
+    path = inspect.getsourcefile(fn) or "?"
+    try:
+        st = Path(path).stat()
+        return _file_digest(path, st.st_mtime_ns, st.st_size)
+    except OSError:
+        pass
+    try:
+        text = inspect.getsource(type(owner) if owner is not None else fn).encode()
+    except (OSError, TypeError):
+        import marshal
+
+        text = marshal.dumps(fn.__code__)
+    return "src-" + hashlib.sha256(text).hexdigest()[:16]
+
+
 def law_identity(law: Callable) -> str:
-    """A law's class and name and the hash of its source file (an edit, or another class whose
-    constants the law reads, gives another compiled module). The same in every process: it names
-    the compiled module of each structure."""
+    """A law's class and name and the hash of its source (:func:`_source_digest`: an edit, or
+    another class whose constants the law reads, gives another compiled module). The same in
+    every process: it names the compiled module of each structure."""
     fn = getattr(law, "__func__", law)
     owner = getattr(law, "__self__", None)
     name = f"{_module_identity(type(owner).__module__)}.{type(owner).__qualname__}.{fn.__name__}" \
         if owner is not None else f"{_module_identity(fn.__module__)}.{fn.__qualname__}"
-    path = inspect.getsourcefile(fn) or "?"
-    try:
-        st = Path(path).stat()
-        digest = _file_digest(path, st.st_mtime_ns, st.st_size)
-    except OSError:
-        digest = "?"
-    return f"{name}@{digest}"
+    return f"{name}@{_source_digest(fn, owner)}"
 
 
 class Law(Composable):
