@@ -142,3 +142,31 @@ def test_ctrl_c_in_a_dask_sweep_is_one_line(tmp_path):
     assert proc.returncode == 130, stderr
     lines = [ln for ln in stderr.strip().splitlines() if not ln.startswith("flexjoint: warning")]
     assert len(lines) == 1 and lines[0].startswith("flexjoint: error: interrupted:"), stderr
+
+
+def test_switching_the_kind_says_which_keys_it_keeps(capsys):
+    """--set controller.kind keeps the scenario's keys the new kind takes, in place of its own
+    defaults: one notice line names them."""
+    load_scenario("paper-sim1", {"controller.kind": "sp", "simulation.t_final": 0.01})
+    err = capsys.readouterr().err
+    assert "flexjoint: note: controller.kind = 'sp' keeps the scenario's controller.kp, controller.kd" in err
+    load_scenario("paper-sim1", {"controller.kind": "sp", "controller.kp": 300.0, "simulation.t_final": 0.01})
+    assert "controller.kp," not in capsys.readouterr().err  # an override is no kept key
+
+
+def test_figures_name_the_scenario_and_what_was_varied(tmp_path):
+    from flexjoint import simulate
+
+    res = simulate(load_scenario("paper-sim1", {"simulation.t_final": 0.05}), warn=False)
+    for kind in ("errors", "torques", "weights"):
+        assert res.meta["scenario"] in res.plot(kind).axes[0].get_title()
+    assert res.plot("errors", title="mine").axes[0].get_title() == "mine"
+    from flexjoint.sweep import run_sweep
+    from flexjoint.sweep.plot import figure, parameters
+    from flexjoint.sweep.store import find_table, read_table
+
+    out = tmp_path / "s"
+    run_sweep("paper-sim1", out, grid=["drive.K=1e4,2e4"], overrides={"simulation.t_final": 0.01}, quiet=True)
+    rows = read_table(find_table(out))
+    fig = figure(rows, parameters(rows, out), "drive.K", "mise")
+    assert "varied: drive.K" in fig._suptitle.get_text() and "paper-sim1" in fig._suptitle.get_text()
