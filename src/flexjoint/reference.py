@@ -17,16 +17,29 @@ from __future__ import annotations
 
 import operator
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from numpy.polynomial import polynomial as _poly
 
-from .control.base import RefSample
 from .errors import InputError
 
 MAX_ORDER = 4
 """Highest derivative order every reference provides exactly."""
+
+
+class RefSample(NamedTuple):
+    """Desired link motion at one instant: q_ref and its first four derivatives, each (n,).
+
+    The 3rd and 4th derivatives are needed only by the exact linearisation of Spong (1987); a
+    reference that cannot give them leaves them ``None``.
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    d3q: np.ndarray | None = None
+    d4q: np.ndarray | None = None
 
 
 def _check_order(order: int) -> int:

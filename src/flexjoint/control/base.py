@@ -11,6 +11,8 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
+from ..reference import RefSample  # noqa: F401  (the controllers' reference input, defined with the trajectories)
+
 
 class Measurement(NamedTuple):
     """What a controller sees: link and motor angles and rates, each shape (n,), and the motor
@@ -21,20 +23,6 @@ class Measurement(NamedTuple):
     theta: np.ndarray
     dtheta: np.ndarray
     i: np.ndarray | None = None
-
-
-class RefSample(NamedTuple):
-    """Desired link motion at one instant: q_ref and its first four derivatives, each (n,).
-
-    The 3rd and 4th derivatives are needed only by the exact linearisation of Spong (1987); a
-    reference that cannot give them leaves them ``None``.
-    """
-
-    q: np.ndarray
-    dq: np.ndarray
-    ddq: np.ndarray
-    d3q: np.ndarray | None = None
-    d4q: np.ndarray | None = None
 
 
 @runtime_checkable
