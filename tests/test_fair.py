@@ -14,14 +14,17 @@ SETS = ["--set", "simulation.t_final=0.5", "--set", "reference.duration=2"]
 
 def test_every_controller_gets_the_same_study_and_is_judged_on_held_out_conditions(tmp_path):
     out = tmp_path / "fair"
-    res = CliRunner().invoke(main, ["tune-compare", "paper-sim1", "--out", str(out), "--trials", "4", "--controllers",
-                                    "fl,fl-comp", "--train", "nominal,model+20", "--test", "payload,noise",
-                                    "--limit", "max_abs_torque<=20", "--batch", "4", "--quiet", *SETS])
+    # seed 3: fl's 4 trials all break the torque limit, fl-comp finds feasible gains
+    res = CliRunner().invoke(main, ["tune-compare", "paper-sim1", "--out", str(out), "--trials", "4", "--seed", "3",
+                                    "--controllers", "fl,fl-comp", "--train", "nominal,model+20", "--test",
+                                    "payload,noise", "--limit", "max_abs_torque<=20", "--batch", "4", "--quiet", *SETS])
     assert res.exit_code == 0, res.output
+    assert "fl: tuning kp, kd over nominal, model+20 (4 trials)\n  no feasible trial in 4" in res.output
     report = (out / "FAIR.md").read_text()
     for name in ("fl", "fl-comp"):
-        assert (out / name / "TUNING.md").exists() and (out / name / "best.toml").exists()
-        assert f"| {name} | typed |" in report and f"| {name} | tuned |" in report
+        assert (out / name / "TUNING.md").exists() and f"| {name} | typed |" in report
+    assert not (out / "fl" / "best.toml").exists() and "| fl | tuned | no feasible trial | — |" in report
+    assert (out / "fl-comp" / "best.toml").exists() and "| fl-comp | tuned | 2.81e-07 |" in report
     import json
 
     records = [json.loads((out / n / "tune.json").read_text()) for n in ("fl", "fl-comp")]
@@ -29,7 +32,8 @@ def test_every_controller_gets_the_same_study_and_is_judged_on_held_out_conditio
     assert all(records[0][k] == records[1][k] for k in same)  # the same rules for both
     assert records[0]["params"] == ["controller.kp=loguniform(10,1e+05)", "controller.kd=loguniform(0.5,1000)"]
     assert "| nominal (train) | model+20 (train) | payload | noise |" in report
-    assert "does the compensator help?**" in report and "most robust on the held-out conditions?**" in report
+    assert "does the compensator help?** Not answered: fl found no feasible gains." in report
+    assert "most robust on the held-out conditions?** fl-comp" in report
     assert "| fl-comp | `controller.gamma` | [100, 10, 10] |" in report
 
 

@@ -23,7 +23,7 @@ from flexjoint.errors import InputError  # noqa: E402
 from flexjoint.tune import tune  # noqa: E402
 from flexjoint.tune.objective import Limit, Objective  # noqa: E402
 from flexjoint.tune.space import overrides, parse_param  # noqa: E402
-from flexjoint.tune.study import result  # noqa: E402
+from flexjoint.tune.study import LOST, result  # noqa: E402
 
 SHORT = {"simulation.t_final": 0.5, "reference.duration": 2.0}  # the first quarter of a 2 s move
 PARAMS = ["controller.kp=loguniform(50,1000)", "controller.kd=loguniform(1,50)"]
@@ -212,8 +212,34 @@ def test_kill_9_loses_at_most_the_batch_in_flight_and_resuming_equals_the_uninte
     res = subprocess.run(_command(out, 16), capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     study = optuna.load_study(study_name="flexjoint", storage=storage(out))
-    got = [(t.number, t.params, t.value, t.state.name) for t in study.get_trials(deepcopy=False)]
-    assert got == _trials(whole)
+    assert _completed(study) == _completed(whole.study)
+    lost = [t for t in study.get_trials(deepcopy=False) if t.state.name != "COMPLETE"]
+    assert len(lost) < 4 and all(t.state.name == "FAIL" and LOST in t.user_attrs for t in lost)
+
+
+def _completed(study):
+    return [(t.params, t.value) for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+
+
+@pytest.mark.parametrize("asked", [0, 1, 3])
+def test_a_batch_killed_while_it_was_asked_is_asked_again_from_its_start(tmp_path, asked):
+    import optuna
+
+    from flexjoint.tune.journal import storage
+
+    sets = {"simulation.t_final": 0.3, "reference.duration": 2.0}
+    whole = tune("paper-sim1", tmp_path / "whole", PARAMS, 8, seed=3, sets=sets, batch=4)
+    out = tmp_path / "killed"
+    tune("paper-sim1", out, PARAMS, 4, seed=3, sets=sets, batch=4)
+    study = optuna.load_study(study_name="flexjoint", storage=storage(out))
+    dists = {k: v for k, v in whole.study.trials[0].distributions.items()}
+    for _ in range(asked):  # what a kill leaves: trials with their parameters, no batch mark ...
+        study.ask(dists)
+    study.ask()  # ... and one created before its parameters were stored
+    resumed = tune("paper-sim1", out, PARAMS, 8, seed=3, sets=sets, batch=4)
+    assert _completed(resumed.study) == _completed(whole.study)
+    states = [t.state.name for t in resumed.study.get_trials(deepcopy=False)]
+    assert states == ["COMPLETE"] * 4 + ["FAIL"] * (asked + 1) + ["COMPLETE"] * 4
 
 
 def test_ctrl_c_exits_130_with_every_finished_trial_stored(tmp_path):

@@ -97,8 +97,8 @@ def fair_comparison(scenario: str, names: list[str], train: list[str], test: lis
                       objective=objective, aggregate=aggregate, over=train, limits=list(limits), sampler=sampler,
                       batch=batch, quiet=quiet)
         if echo:
-            echo(f"  best {objective} ({aggregate}) {result.best_value if result.best_value is not None else 'none'}"
-                 f" at {result.best_params}")
+            echo(f"  no feasible trial in {trials}" if result.best_value is None else
+                 f"  best {objective} ({aggregate}) {result.best_value:.4g} at {result.best_params}")
         entries.append((name, params, table, result))
     runs, keys = [], []
     for name, _, table, result in entries:

@@ -4,8 +4,14 @@ A batch asks ``batch`` trials, runs every trial's scenario set together (:mod:`.
 tells the results in trial order. The sampler is made anew for each batch with a seed drawn from
 the study's seed and the batch's first trial number, so the trials depend on the seed and the
 results alone, not on threads, backends or interruptions: a study resumed after Ctrl-C or
-``kill -9`` asks what the uninterrupted one asked. The trials of a batch lost in flight are in
-the journal as running, with their parameters: a resumed study runs them first.
+``kill -9`` asks what the uninterrupted one asked.
+
+A batch is marked whole once all its trials are asked (each carries the attribute
+:data:`BATCH`: the batch's start, its count of completed trials, and its size). A batch lost in
+flight after that is in the journal as running, with its parameters: a resumed study runs it
+first. A batch killed while it was being asked is incomplete: its trials are failed (they stay
+in the journal, marked lost) and the batch is asked again from the same start, so the study's
+completed trials are those of the uninterrupted study. The budget counts completed trials.
 """
 
 from __future__ import annotations
@@ -115,11 +121,7 @@ def run(plan: Plan, out, trials: int, evaluator: Evaluator, quiet: bool = False,
     with stop_on_sigint(raise_now=evaluator.backend != "local") as stop:
         try:
             while True:
-                pending = [t for t in study.get_trials(deepcopy=False) if t.state.name == "RUNNING"]
-                lost = [t for t in pending if set(t.params) != set(distributions)]
-                for t in lost:  # asked, but killed before its parameters were stored: no result can come
-                    study.tell(t.number, state=opt.trial.TrialState.FAIL)
-                pending = [t for t in pending if t not in lost]
+                pending = _pending(study, opt)
                 finished = _finished(study)
                 if not pending and finished >= trials:
                     break
@@ -127,8 +129,10 @@ def run(plan: Plan, out, trials: int, evaluator: Evaluator, quiet: bool = False,
                     batch = [(opt.trial.Trial(study, t._trial_id), dict(t.params)) for t in pending]
                 else:
                     count = min(plan.batch, trials - finished)
-                    study.sampler = make_sampler(plan, len(study.trials))
+                    study.sampler = make_sampler(plan, finished)
                     asked = [study.ask(distributions) for _ in range(count)]
+                    for t in asked:  # written last: the batch is whole
+                        t.set_user_attr(BATCH, [asked[0].number, finished, count])
                     batch = [(t, dict(t.params)) for t in asked]
                 work = batch_runs([(t.number, plan.overrides(values)) for t, values in batch], plan.cases)
                 per_trial = len(plan.cases)
@@ -167,8 +171,34 @@ def result(trial) -> dict:
     return trial.user_attrs.get(RESULT, {})
 
 
+#: The user attribute that marks a trial of a whole batch: [first trial number, completed
+#: trials before the batch, trials in the batch].
+BATCH = "flexjoint_batch"
+#: The user attribute of a trial failed on resuming because its batch was never whole.
+LOST = "flexjoint_lost"
+
+
 def _finished(study) -> int:
-    return sum(t.state.name in ("COMPLETE", "FAIL", "PRUNED") for t in study.get_trials(deepcopy=False))
+    """The completed trials: the budget (a lost trial does not count)."""
+    return sum(t.state.name == "COMPLETE" for t in study.get_trials(deepcopy=False))
+
+
+def _pending(study, opt) -> list:
+    """The running trials of the batch in flight if it was asked whole; otherwise they are
+    failed (the batch is asked again) and the list is empty."""
+    trials = study.get_trials(deepcopy=False)
+    running = [t for t in trials if t.state.name == "RUNNING"]
+    if not running:
+        return []
+    marks = {tuple(t.user_attrs.get(BATCH, ())) for t in running}
+    if len(marks) == 1 and () not in marks:
+        mark = marks.pop()
+        if sum(tuple(t.user_attrs.get(BATCH, ())) == mark for t in trials) == mark[2]:
+            return running
+    for t in running:
+        opt.trial.Trial(study, t._trial_id).set_user_attr(LOST, "killed while its batch was being asked")
+        study.tell(t.number, state=opt.trial.TrialState.FAIL)
+    return []
 
 
 def _tell(study, plan: Plan, trial, rows: list[dict]) -> None:
