@@ -30,7 +30,7 @@ def test_every_controller_gets_the_same_study_and_is_judged_on_held_out_conditio
     records = [json.loads((out / n / "tune.json").read_text()) for n in ("fl", "fl-comp")]
     same = ("sampler", "seed", "objective", "aggregate", "cases", "limits", "batch")
     assert all(records[0][k] == records[1][k] for k in same)  # the same rules for both
-    assert records[0]["params"] == ["controller.kp=loguniform(10,1e+05)", "controller.kd=loguniform(0.5,1000)"]
+    assert records[0]["params"] == ["controller.kp=loguniform(10,100000)", "controller.kd=loguniform(0.5,1000)"]
     assert "| nominal (train) | model+20 (train) | payload | noise |" in report
     assert "does the compensator help?** Not answered: fl found no feasible gains." in report
     assert "most robust on the held-out conditions?** fl-comp" in report
