@@ -24,3 +24,10 @@ def test_the_site_builds_strictly(tmp_path):
         assert (site / page).is_file(), page
     keys = (site / "reference" / "scenario-keys" / "index.html").read_text()
     assert "drive.K" in keys and "controller.gamma" in keys
+    api = (site / "api" / "index.html").read_text()
+    modules = [p.stem for p in (ROOT / "src" / "flexjoint").iterdir()
+               if not p.name.startswith("_") and (p.suffix == ".py" or (p / "__init__.py").is_file())]
+    for module in modules:  # every public module and subpackage has its page, written from its docstrings
+        assert f"flexjoint.{module}</code>" in api and (site / "api" / module / "index.html").is_file(), module
+    control = (site / "api" / "control" / "index.html").read_text()
+    assert "FeedbackLinearization" in control and "eq. (17)" in control

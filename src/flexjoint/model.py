@@ -390,6 +390,8 @@ class RigidArm:
         inertia : array_like, shape (3,) or (3, 3)
             Payload inertia about its own COM, end-effector axes, kg m^2 (default: a point mass).
 
+        Notes
+        -----
         The last link's mass, COM and inertia become those of the combined body (parallel-axis
         theorem).
         """

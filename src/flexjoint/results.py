@@ -128,7 +128,10 @@ class SimulationResult:
         ax : matplotlib Axes, optional
             Draw into these axes instead of a new figure.
         title : str, optional
+            The figure's title (default: what is drawn, and the run's scenario).
 
+        Notes
+        -----
         The command line's figures (``flexjoint run``) are drawn by the same functions
         (:mod:`flexjoint.plots`).
         """
