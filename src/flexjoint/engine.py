@@ -44,6 +44,18 @@ def _call(p: Plan, pf: np.ndarray, run):
             specialised.discard(key)
 
 
+def _numba_code(p: Plan, pf: np.ndarray):
+    """(module, variant) of plan ``p`` on the numba backend, for the open-loop playback (its
+    template has no C form): specialised code where :func:`specialised.variant` says, else general
+    code."""
+    key = specialised.structure(p, "specialised", pf)
+    choice = specialised.variant(p, pf, key)
+    module = specialised.module_for(p, choice, pf, key if choice == "specialised" else None)
+    if module is None and choice != "general":
+        choice, module = "general", specialised.module_for(p, "general", pf)
+    return module, choice
+
+
 def run_single(p: Plan, s0, dt, steps, every, hold, max_state, noise, tau_max):
     """Run plan ``p`` once; returns (t, s, tau, q_ref, dq_ref, last step, status code, peak,
     "specialised" or "general"), or None if no code could be generated (an unwritable cache)."""
@@ -116,7 +128,7 @@ def run_playback(p: Plan, pfs: np.ndarray, s0s, starts, dt: float, sub: int, sam
     starts = np.ascontiguousarray(starts, dtype=np.int64)
     if starts.size and (starts.min() < 0 or starts.max() + samples > len(u_table)):
         raise ValueError(f"rows run past the input table ({len(u_table)} samples)")
-    module, choice = _module(p, pfs[0])
+    module, choice = _numba_code(p, pfs[0])
     if module is None:
         raise RuntimeError("no compiled code could be generated (see the warning above)")
     cols = np.ascontiguousarray(cols, dtype=np.int64)
