@@ -19,7 +19,8 @@ def test_every_controller_gets_the_same_study_and_is_judged_on_held_out_conditio
                                     "--controllers", "fl,fl-comp", "--train", "nominal,model+20", "--test",
                                     "payload,noise", "--limit", "max_abs_torque<=20", "--batch", "4", "--quiet", *SETS])
     assert res.exit_code == 0, res.output
-    assert "fl: tuning kp, kd over nominal, model+20 (4 trials)\n  no feasible trial in 4" in res.output
+    lines = [line for line in res.output.splitlines() if not line.startswith("flexjoint: ")]  # notices
+    assert lines[lines.index("fl: tuning kp, kd over nominal, model+20 (4 trials)") + 1] == "  no feasible trial in 4"
     report = (out / "FAIR.md").read_text()
     for name in ("fl", "fl-comp"):
         assert (out / name / "TUNING.md").exists() and f"| {name} | typed |" in report

@@ -7,7 +7,7 @@ results alone, not on threads, backends or interruptions: a study resumed after 
 ``kill -9`` asks what the uninterrupted one asked.
 
 A batch is marked whole once all its trials are asked (each carries the attribute
-:data:`BATCH`: the batch's start, its count of completed trials, and its size). A batch lost in
+:data:`BATCH_MARK`: the batch's start, its count of completed trials, and its size). A batch lost in
 flight after that is in the journal as running, with its parameters: a resumed study runs it
 first. A batch killed while it was being asked is incomplete: its trials are failed (they stay
 in the journal, marked lost) and the batch is asked again from the same start, so the study's
@@ -132,7 +132,7 @@ def run(plan: Plan, out, trials: int, evaluator: Evaluator, quiet: bool = False,
                     study.sampler = make_sampler(plan, finished)
                     asked = [study.ask(distributions) for _ in range(count)]
                     for t in asked:  # written last: the batch is whole
-                        t.set_user_attr(BATCH, [asked[0].number, finished, count])
+                        t.set_user_attr(BATCH_MARK, [asked[0].number, finished, count])
                     batch = [(t, dict(t.params)) for t in asked]
                 work = batch_runs([(t.number, plan.overrides(values)) for t, values in batch], plan.cases)
                 per_trial = len(plan.cases)
@@ -173,7 +173,7 @@ def result(trial) -> dict:
 
 #: The user attribute that marks a trial of a whole batch: [first trial number, completed
 #: trials before the batch, trials in the batch].
-BATCH = "flexjoint_batch"
+BATCH_MARK = "flexjoint_batch"
 #: The user attribute of a trial failed on resuming because its batch was never whole.
 LOST = "flexjoint_lost"
 
@@ -190,10 +190,10 @@ def _pending(study, opt) -> list:
     running = [t for t in trials if t.state.name == "RUNNING"]
     if not running:
         return []
-    marks = {tuple(t.user_attrs.get(BATCH, ())) for t in running}
+    marks = {tuple(t.user_attrs.get(BATCH_MARK, ())) for t in running}
     if len(marks) == 1 and () not in marks:
         mark = marks.pop()
-        if sum(tuple(t.user_attrs.get(BATCH, ())) == mark for t in trials) == mark[2]:
+        if sum(tuple(t.user_attrs.get(BATCH_MARK, ())) == mark for t in trials) == mark[2]:
             return running
     for t in running:
         opt.trial.Trial(study, t._trial_id).set_user_attr(LOST, "killed while its batch was being asked")
