@@ -59,3 +59,25 @@ def test_bad_input_is_one_line(tmp_path, args, text):
     assert res.exit_code == 2, res.output
     errors = [ln for ln in res.output.splitlines() if ln.startswith("flexjoint: error")]
     assert len(errors) == 1 and text in errors[0], res.output
+
+
+def test_when_both_tuned_laws_lose_a_condition_the_answer_compares_the_ones_both_hold():
+    from types import SimpleNamespace
+
+    from flexjoint.fair_report import findings
+
+    def rows(**mise):
+        return {c: {"status": "ok" if m < 1 else "diverged at t=1 s (x)", "mise": m, "max_abs_error": [0.01]}
+                for c, m in mise.items()}
+
+    test = ["payload", "zoh-1khz", "noise"]
+    entries = [SimpleNamespace(name="fl", tuned=rows(payload=2e-7, **{"zoh-1khz": 5.0}, noise=1e-7),
+                               result=SimpleNamespace(best_params={})),
+               SimpleNamespace(name="fl-comp", tuned=rows(payload=1e-7, **{"zoh-1khz": 5.0}, noise=3e-7),
+                               result=SimpleNamespace(best_params={"controller.gamma": 0.5}))]
+    inf = float("inf")
+    text = "\n".join(findings(entries, {("fl", "tuned"): (1e-8, inf), ("fl-comp", "tuned"): (2e-8, inf)},
+                              ["nominal"], test))
+    assert ("Neither holds every held-out condition: tuned fl-comp loses `zoh-1khz`, tuned fl `zoh-1khz`. "
+            "On the 2 both hold, no: fl-comp 3e-07 against fl 2e-07 (1.5x)") in text
+    assert "fl-comp is better under `payload` and worse or tied under `zoh-1khz`, `noise`." in text

@@ -259,6 +259,8 @@ def test_a_run_that_turns_non_finite_is_shown_up_to_there():
 
 
 def test_collada_without_pycollada_says_what_to_install(monkeypatch):
+    import trimesh.exchange.dae  # noqa: F401  (imported first: it keeps the import failure for the whole process)
+
     from flexjoint import meshes
 
     monkeypatch.setitem(sys.modules, "collada", None)

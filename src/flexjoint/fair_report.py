@@ -138,6 +138,10 @@ def _ratio(a: float, b: float) -> str:
     return f"{a / b:.3g}x" if b > 0 else "—"
 
 
+def _names(conditions: list[str]) -> str:
+    return ", ".join(f"`{c}`" for c in conditions) or "none"
+
+
 def findings(entries: list, scores: dict, train: list[str], test: list[str]) -> list[str]:
     """The comparison's answers, computed from the rows (only for the controllers present)."""
     names = {e.name for e in entries}
@@ -155,12 +159,25 @@ def findings(entries: list, scores: dict, train: list[str], test: list[str]) -> 
             return
         wins = [c for c in test if not lost(rows_a[c]) and (lost(rows_b[c]) or rows_a[c]["mise"] < rows_b[c]["mise"])]
         losses = [c for c in test if c not in wins]
-        verdict = "yes" if ta[1] < tb[1] else "no"
-        out.append(f"- **{question}** {verdict.capitalize()}, on the held-out score: tuned {a} {_e(ta[1])} against "
-                   f"tuned {b} {_e(tb[1])} ({_ratio(ta[1], tb[1])}); training {_e(ta[0])} against {_e(tb[0])} "
-                   f"({_ratio(ta[0], tb[0])}). Per held-out condition {a} is better under "
-                   f"{', '.join(f'`{c}`' for c in wins) or 'none'} and worse or tied under "
-                   f"{', '.join(f'`{c}`' for c in losses) or 'none'}.")
+        per_condition = (f"Per held-out condition {a} is better under {_names(wins)} and worse or tied under "
+                         f"{_names(losses)}.")
+        training = f"training {_e(ta[0])} against {_e(tb[0])} ({_ratio(ta[0], tb[0])})"
+        if math.isfinite(ta[1]) or math.isfinite(tb[1]):
+            verdict = "yes" if ta[1] < tb[1] else "no"
+            out.append(f"- **{question}** {verdict.capitalize()}, on the held-out score: tuned {a} {_e(ta[1])} against "
+                       f"tuned {b} {_e(tb[1])} ({_ratio(ta[1], tb[1])}); {training}. {per_condition}")
+            return
+        lost_a = [c for c in test if lost(rows_a[c])]
+        lost_b = [c for c in test if lost(rows_b[c])]
+        held = [c for c in test if c not in lost_a and c not in lost_b]
+        if not held:
+            out.append(f"- **{question}** Not decided: tuned, both lose every held-out condition; {training}.")
+            return
+        sa, sb = (max(rows[c]["mise"] for c in held) for rows in (rows_a, rows_b))
+        verdict = "yes" if sa < sb else "no"
+        out.append(f"- **{question}** Neither holds every held-out condition: tuned {a} loses {_names(lost_a)}, "
+                   f"tuned {b} {_names(lost_b)}. On the {len(held)} both hold, {verdict}: {a} {_e(sa)} against {b} "
+                   f"{_e(sb)} ({_ratio(sa, sb)}); {training}. {per_condition}")
 
     if {"fl", "fl-comp"} <= names:
         versus("fl-comp", "fl", "Once FL and FL + compensator are both tuned, does the compensator help?")
