@@ -83,25 +83,35 @@ class ClosedForm:
 def closed_form(key: tuple, n: int) -> ClosedForm:
     """The closed form of an n-joint arm of pattern ``key`` (see :func:`pattern`).
 
-    Each output is expanded, ``s_i^2`` is replaced by ``1 - c_i^2``, and the terms are grouped
-    by monomial in (c, s, q'); their parameter-only coefficients become the K_j. Cost grows
-    steeply with n (about 1 s for the paper's 3-joint arm, 20 s for a general 4-joint one).
+    The algorithm runs on sparse polynomials (sympy's polynomial rings, exact integer
+    coefficients: the arm's parameters, the cos/sin of the joint angles and the rates are the
+    ring's generators), so every product is expanded as it is formed; then ``s_i^2`` becomes
+    ``1 - c_i^2`` and the terms are grouped by monomial in (c, s, q'), whose parameter-only
+    coefficients become the K_j. Cost grows steeply with n (about 0.2 s for the paper's 3-joint
+    arm).
     """
     import sympy as sp  # here, not at import: loading sympy costs about a second
+    from sympy.polys.domains import ZZ
+    from sympy.polys.rings import ring
 
-    P = [sp.Integer(v) if v is not None else sp.Symbol(f"P{k}") for k, v in enumerate(key)]
-    dq = sp.symbols(f"dq0:{n}")
-    cs = sp.symbols(f"c0:{n}")
-    sn = sp.symbols(f"s0:{n}")
+    params = [f"P{k}" for k, v in enumerate(key) if v is None]
+    names = params + [f"c{i}" for i in range(n)] + [f"s{i}" for i in range(n)] + [f"dq{i}" for i in range(n)]
+    R, *gens = ring(",".join(names), ZZ)
+    by_name = dict(zip(names, gens))
+    P = [R(int(v)) if v is not None else by_name[f"P{k}"] for k, v in enumerate(key)]
+    cs = [by_name[f"c{i}"] for i in range(n)]
+    sn = [by_name[f"s{i}"] for i in range(n)]
+    dq = [by_name[f"dq{i}"] for i in range(n)]
+    zero, one = R(0), R(1)
     com, inertia, grav = 18 * n, 21 * n, 30 * n
-    rot = [[sp.Integer(int(r == c)) for c in range(3)] for r in range(3)]
-    pos = [sp.Integer(0)] * 3
+    rot = [[one if r == c else zero for c in range(3)] for r in range(3)]
+    pos = [zero] * 3
     axes, origins, coms, iworld = [], [], [], []
     for i in range(n):
         axes.append([rot[r][2] for r in range(3)])
         origins.append(pos)
         st = 16 * i
-        rz = [[cs[i], -sn[i], 0], [sn[i], cs[i], 0], [0, 0, 1]]
+        rz = [[cs[i], -sn[i], zero], [sn[i], cs[i], zero], [zero, zero, one]]
         static = [[P[st + 4 * r + c] for c in range(3)] for r in range(3)]
         rrz = _mat_mat(rot, rz)
         pos = [pos[r] + _dot(rrz[r], [P[st + 3], P[st + 7], P[st + 11]]) for r in range(3)]
@@ -114,7 +124,7 @@ def closed_form(key: tuple, n: int) -> ClosedForm:
     origins.append(pos)
     mass = [P[17 * n + i] for i in range(n)]
 
-    d = [[sp.Integer(0)] * n for _ in range(n)]
+    d = [[zero] * n for _ in range(n)]
     for i in range(n):
         for j in range(i + 1):
             vj = _cross(axes[j], [coms[i][r] - origins[j][r] for r in range(3)])
@@ -123,8 +133,8 @@ def closed_form(key: tuple, n: int) -> ClosedForm:
                 vk = _cross(axes[k], [coms[i][r] - origins[k][r] for r in range(3)])
                 d[j][k] += mass[i] * _dot(vj, vk) + _dot(axes[k], iz)
 
-    w = [sp.Integer(0)] * 3
-    dw = [sp.Integer(0)] * 3
+    w = [zero] * 3
+    dw = [zero] * 3
     acc = [-P[grav + r] for r in range(3)]
     forces, moments = [], []
     for i in range(n):
@@ -146,9 +156,9 @@ def closed_form(key: tuple, n: int) -> ClosedForm:
         iw_dw = _mat_vec(iworld[i], dw)
         forces.append(f)
         moments.append([iw_dw[r] + g1[r] + g2[r] for r in range(3)])
-    fo = [sp.Integer(0)] * 3
-    no = [sp.Integer(0)] * 3
-    h = [sp.Integer(0)] * n
+    fo = [zero] * 3
+    no = [zero] * 3
+    h = [zero] * n
     for i in range(n - 1, -1, -1):
         if i < n - 1:
             t1 = _cross([origins[i + 1][r] - origins[i][r] for r in range(3)], fo)
@@ -157,22 +167,38 @@ def closed_form(key: tuple, n: int) -> ClosedForm:
         no = [moments[i][r] + no[r] for r in range(3)]
         h[i] = _dot(axes[i], no)
 
-    exprs = [d[c][r] for r in range(n) for c in range(r, n)] + h
-    variables = list(cs) + list(sn) + list(dq)
+    # s_i^2 -> 1 - c_i^2, then the terms grouped by their monomial in (c, s, q')
+    npar = len(params)
+    reduced = [_reduce_sines(e, R, cs, npar, n) for e in [d[c][r] for r in range(n) for c in range(r, n)] + h]
+    symbols = [sp.Symbol(nm) for nm in names]
     index: dict = {}
     outputs = []
-    for expr in exprs:
-        expr = sp.expand(expr)
-        for c, s in zip(cs, sn):
-            expr = sp.expand(expr.subs(s**2, 1 - c**2))
+    used_trig: set = set()
+    for poly in reduced:
+        groups: dict = {}
+        for monom, coeff in poly.terms():
+            groups.setdefault(monom[npar:], []).append((monom[:npar], coeff))
         total = sp.Integer(0)
-        for powers, coeff in sp.Poly(expr, *variables).terms():
+        for mono in sorted(groups):
+            coeff = sp.Add(*[sp.Integer(int(cf)) * sp.Mul(*(s ** e for s, e in zip(symbols[:npar], m) if e))
+                             for m, cf in groups[mono]])
             if coeff == 0:
                 continue
             j = index.setdefault(coeff, len(index))
-            mono = sp.Mul(*(v**e for v, e in zip(variables, powers)))
-            total += sp.Symbol(f"K{j}") * mono
+            total += sp.Symbol(f"K{j}") * sp.Mul(*(s ** e for s, e in zip(symbols[npar:], mono) if e))
+            used_trig |= {i for i in range(n) if mono[i] or mono[n + i]}
         outputs.append(total)
-    used = set().union(*(e.free_symbols for e in outputs))
-    trig = tuple(i for i in range(n) if cs[i] in used or sn[i] in used)
-    return ClosedForm(n, tuple(index), tuple(outputs), trig)
+    return ClosedForm(n, tuple(index), tuple(outputs), tuple(sorted(used_trig)))
+
+
+def _reduce_sines(poly, R, cs, npar: int, n: int):
+    """``poly`` with every s_i^k (k >= 2) written as s_i^(k mod 2) (1 - c_i^2)^(k // 2)."""
+    out = R(0)
+    for monom, coeff in poly.terms():
+        term = R({monom[:npar + n] + tuple(e % 2 for e in monom[npar + n:npar + 2 * n]) + monom[npar + 2 * n:]: coeff})
+        for i in range(n):
+            half = monom[npar + n + i] // 2
+            if half:
+                term *= (1 - cs[i] ** 2) ** half
+        out += term
+    return out
