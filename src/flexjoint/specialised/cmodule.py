@@ -95,6 +95,11 @@ def estimate(lines: int) -> float:
     return max(0.2, rate * lines / 1000.0)
 
 
+def _seconds(seconds: float) -> str:
+    """A compile time as the notice says it."""
+    return "under a second" if seconds < 1.0 else f"about {seconds:.0f} s"
+
+
 def _remember_rate(lines: int, seconds: float) -> None:
     from ..atomic import write_text_atomic
 
@@ -118,7 +123,7 @@ def build(source: str, what: str) -> Path:
     with building(lib) as missing:
         if missing:
             lines = source.count("\n")
-            notice(f"compiling {what} (C, {lines} lines, about {estimate(lines):.0f} s; first run only)")
+            notice(f"compiling {what} (C, {lines} lines, {_seconds(estimate(lines))}; first run only)")
             c_file = lib.with_suffix(".c")
             c_file.write_text(source)
             tmp = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")

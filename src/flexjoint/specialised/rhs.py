@@ -150,7 +150,7 @@ def _make(key: tuple, n: int) -> Text:
     from ..closed_form import closed_form
     from .store import notice
 
-    notice(f"deriving the closed-form dynamics of a {n}-joint arm (sympy, about {'1-5' if n > 2 else '1'} s; "
+    notice(f"deriving the closed-form dynamics of a {n}-joint arm (sympy, about a second; "
            "first use of this arm's pattern only)")
     cf = closed_form(key, n)
     offsets = [None if key[16 * n + i] == 0 else _OFF.format(i) for i in range(n)]
