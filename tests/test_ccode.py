@@ -7,6 +7,7 @@ operations in the same order, so for closed-form code both give the same bits.
 """
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -159,7 +160,8 @@ def test_two_processes_started_at_once_compile_once(tmp_path):
     assert len(compiles) == 1, compiles
     notices = [line for _, err in outs for line in err.splitlines() if line.startswith("flexjoint: ")]
     c_lines = [line for line in notices if "(C, " in line]
-    assert len(c_lines) == 1 and "compiling the closed loop of" in c_lines[0] and " lines, about " in c_lines[0]
+    assert len(c_lines) == 1 and "compiling the closed loop of" in c_lines[0]
+    assert re.search(r" lines, (about \d+ s|under a second); first run only\)$", c_lines[0]), c_lines[0]
     closed = [line for line in notices if "closed-form dynamics" in line]
     assert len(closed) == 1 and "sympy, about" in closed[0]
     cache = tmp_path / "cache" / "specialised"
