@@ -184,9 +184,9 @@ def test_the_page_in_chromium(browser, tmp_path_factory, scenario):
         Image.fromarray(first.astype(np.uint8)).save(Path(os.environ["FLEXJOINT_SCREENSHOTS"]) / "first.png")
     moved = np.abs(first - second).max(axis=-1) > 24
     assert 0.002 < moved.mean() < 0.3, f"{moved.mean():.2%} of the canvas changed"
-    # the same time twice: nearly the same picture. The clock shows the time rounded, and a click
-    # at the same place may land a few milliseconds apart (the pose is interpolated between
-    # samples): on the Panda under load 7 % of what the move between the two times changes
+    # the same time twice: nearly the same picture (the clock shows the time rounded, so two clicks
+    # at one place need not land on the same instant: on the Panda under load the pictures
+    # differed by 7 % of what the move between the two times changes)
     redrawn = np.abs(first - again).max(axis=-1) > 24
     assert redrawn.mean() < 0.25 * moved.mean(), f"the same time twice: {redrawn.mean():.3%} of the canvas differs"
     arm_there = _arm_like(first) | _arm_like(second)
