@@ -143,7 +143,7 @@ def test_two_processes_started_at_once_compile_once(tmp_path):
     with what is compiling and about how long it takes, printed by the process doing it."""
     cc = cmodule.compiler()
     if cc is None:
-        pytest.skip("no C compiler")
+        pytest.skip("needs a C compiler (cc, gcc or clang; apt-get install gcc): it counts the calls of one")
     log = tmp_path / "cc.log"
     wrapper = tmp_path / "cc"
     wrapper.write_text(_CC_WRAPPER.format(cc=" ".join(cc), log=log))

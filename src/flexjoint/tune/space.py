@@ -10,7 +10,6 @@ one joint's (``controller.gamma.2=...``, the other joints keep the scenario's va
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,10 +17,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..scenario import parse_value
-from ..sweep.design import _numbers, _split_top, lookup
+from ..sweep.design import _CALL, _numbers, _split_top, lookup
 
 KINDS = ("uniform(a,b)", "loguniform(a,b)", "int(a,b)", "choice(v1,v2,...)")
-_CALL = re.compile(r"^\s*([a-z]+)\s*\((.*)\)\s*(\*?)\s*$")
 
 
 @dataclass(frozen=True)
