@@ -84,6 +84,13 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _wrap(title: str, width: int = 72) -> str:
+    """A figure title on lines short enough for the figure (a scenario's overrides can be long)."""
+    import textwrap
+
+    return "\n".join(textwrap.wrap(title, width)) or title
+
+
 def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: str) -> dict[str, Path]:
     """The study's figures in ``out/figures``: objective by trial with the best so far, objective
     against each parameter, parameter importances, and the best values against the scenario's own
@@ -109,7 +116,7 @@ def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: st
     so_far = np.minimum.accumulate(masked)
     ok = np.isfinite(so_far)
     ax.step(number[ok], so_far[ok], where="post", color="black", lw=1.4, label="best so far")
-    ax.set(xlabel="trial", ylabel=_label(plan), title=f"{title}: objective by trial")
+    ax.set(xlabel="trial", ylabel=_label(plan), title=_wrap(f"{title}: objective by trial"))
     if log:
         ax.set_yscale("log")
     ax.grid(alpha=0.3)
@@ -137,7 +144,7 @@ def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: st
         ax.grid(alpha=0.3)
         if i % cols == 0:
             ax.set_ylabel(_label(plan), fontsize=8)
-    fig.suptitle(f"{title}: objective against each parameter", fontsize=10)
+    fig.suptitle(_wrap(f"{title}: objective against each parameter"), fontsize=10)
     paths["parameters"] = _save(fig, folder / "objective_by_parameter.png")
 
     weights = importances(study, plan)
@@ -146,7 +153,7 @@ def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: st
         ax = fig.add_subplot()
         names = list(weights)[::-1]
         ax.barh(names, [weights[n] for n in names], color="tab:blue")
-        ax.set(xlabel="importance (PED-ANOVA, normalised)", title=f"{title}: parameter importances")
+        ax.set(xlabel="importance (PED-ANOVA, normalised)", title=_wrap(f"{title}: parameter importances"))
         ax.grid(alpha=0.3, axis="x")
         paths["importances"] = _save(fig, folder / "importances.png")
 
@@ -176,8 +183,8 @@ def figures(study, plan: Plan, baseline: list[dict] | None, out: Path, title: st
             ax.grid(alpha=0.3, axis="y")
             if i == 0:
                 ax.legend(fontsize=7)
-        fig.suptitle(f"{title}: the scenario's values and the best trial's, per scenario of the set "
-                     "(✕: diverged or refused)", fontsize=10)
+        fig.suptitle(_wrap(f"{title}: the scenario's values and the best trial's, per scenario of the set "
+                           "(✕: diverged or refused)", 100), fontsize=10)
         paths["before_after"] = _save(fig, folder / "best_against_start.png")
     return paths
 
