@@ -41,7 +41,7 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
 not_in_nav: |
-  /api/*.md
+  /api/
   /examples/*
   /identification/*
   /calibration/*

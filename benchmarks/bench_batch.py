@@ -1,4 +1,4 @@
-"""Batches of paper-sim1 variants through :func:`flexjoint.batch.run_batch`, metrics only.
+"""Batches of paper-sim1 variants through :func:`flexjoint.scenario.batch.run_batch`, metrics only.
 
 - ``--runs`` variants (default 1000) of paper-sim1 over its full 20 s: every link mass and the
   joint stiffness K scaled by independent factors uniform in [0.8, 1.2] (``--seed``), on all
@@ -20,9 +20,10 @@ import time
 import numba
 import numpy as np
 
-from flexjoint import load_scenario, simulate
-from flexjoint.batch import run_batch
-from flexjoint.specialised.lanes import LANES
+from flexjoint import load_scenario
+from flexjoint.engine import simulate
+from flexjoint.scenario.batch import run_batch
+from flexjoint.engine.specialised.lanes import LANES
 
 TARGET_1000 = 30.0  # s wall for 1000 runs of paper-sim1 on 2 cores (issue 4)
 

@@ -39,7 +39,7 @@ def command() -> list[str]:
     if here.is_file():
         return [str(here)]
     found = shutil.which("flexjoint")
-    return [found] if found else [sys.executable, "-m", "flexjoint.cli"]
+    return [found] if found else [sys.executable, "-m", "flexjoint.cli.main"]
 
 
 def timed(args: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, subprocess.CompletedProcess]:
@@ -105,7 +105,7 @@ def main() -> None:
         wall, loop, _ = min(runs)
         figures = len(list((out / "figures").glob("*.png")))
         csv_mb = (out / "timeseries.csv").stat().st_size / 2**20
-        imp_wall, imp_loop, stderr = warm_run([sys.executable, "-X", "importtime", "-m", "flexjoint.cli"],
+        imp_wall, imp_loop, stderr = warm_run([sys.executable, "-X", "importtime", "-m", "flexjoint.cli.main"],
                                               args.scenario, out)
     imports, packages = import_breakdown(stderr)
     target = TARGET_FACTOR * loop + TARGET_SLACK

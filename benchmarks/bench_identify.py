@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjoint import identify, load_scenario, simulate
-from flexjoint.identification.data import Log, read_log
+from flexjoint import identify, load_scenario
+from flexjoint.engine import simulate
+from flexjoint.studies.identification.data import Log, read_log
 
 EXCITATION = {  # flexjoint excite paper-sim1 --period 6 --harmonics 4 (tests/test_identify.py)
     "reference.kind": "fourier", "reference.period": 6.0,

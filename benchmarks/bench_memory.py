@@ -1,5 +1,5 @@
 """Peak memory of a large metrics-only batch: ``--runs`` (default 10,000) paper-sim1 variants
-through :func:`flexjoint.batch.iter_batch`, rows kept, time series never stored.
+through :func:`flexjoint.scenario.batch.iter_batch`, rows kept, time series never stored.
 
 Each measurement runs in a fresh child process, which reports its own peak RSS
 (``resource.getrusage``), beside the same child's RSS after importing flexjoint and compiling
@@ -22,7 +22,7 @@ CHILD = r"""
 import json, resource, sys, time
 sys.path.insert(0, {bench_dir!r})
 from bench_batch import variants
-from flexjoint.batch import iter_batch
+from flexjoint.scenario.batch import iter_batch
 
 def rss_mib():
     with open("/proc/self/status") as f:

@@ -1,7 +1,7 @@
 """Per-step cost: MuJoCo's ``mj_step`` (RK4) on the paper arm's MJCF against flexjoint's compiled
 closed loop, all timed in this process.
 
-MuJoCo, on the MJCF of :func:`flexjoint.mjcf.to_mjcf` (paper-sim1's arm and drives, RK4,
+MuJoCo, on the MJCF of :func:`flexjoint.model.mjcf.to_mjcf` (paper-sim1's arm and drives, RK4,
 dt = 2.5e-4 s), after a warm-up:
 
 - ``mj_step`` alone: ``mj_step(m, d, nstep=N)`` (the loop in C) with a constant motor torque
@@ -15,11 +15,11 @@ dt = 2.5e-4 s), after a warm-up:
   ``mj_fwdVelocity`` refresh D and h before the law, then ``mj_step``); (ii) control evaluated
   at every RK4 stage through ``mjcb_control``, which is what flexjoint does.
 
-flexjoint: :func:`flexjoint.api.simulate` on ``paper-sim1`` (engine ``fast``: RK4 loop, plant,
+flexjoint: :func:`flexjoint.scenario.api.simulate` on ``paper-sim1`` (engine ``fast``: RK4 loop, plant,
 controller (17) + compensator (18), adaptive law (35), reference and recording compiled together
-in :mod:`flexjoint.fused`), after a warm-up call that compiles; the api call's wall time (and the
+in :mod:`flexjoint.engine.fused`), after a warm-up call that compiles; the api call's wall time (and the
 loop's own, ``meta["wall_time"]``) over the number of RK4 steps, once with the specialised loop
-(:mod:`flexjoint.specialised`) and once with the general one. ``paper-sim1-nocomp`` (eq. (17)
+(:mod:`flexjoint.engine.specialised`) and once with the general one. ``paper-sim1-nocomp`` (eq. (17)
 alone, the user loops' law) is timed too.
 
 Run: ``python benchmarks/bench_mujoco_step.py [--steps 100000] [--horizon 2] [--repeat 3]``.
@@ -34,10 +34,12 @@ import time
 
 import numpy as np
 
-from flexjoint import build, load_scenario, simulate
-from flexjoint.dynamics import gravity
-from flexjoint.mjcf import to_mjcf
-from flexjoint.plant import rest_state
+from flexjoint.scenario import build
+from flexjoint import load_scenario
+from flexjoint.engine import simulate
+from flexjoint.model.dynamics import gravity
+from flexjoint.model.mjcf import to_mjcf
+from flexjoint.model.plant import rest_state
 
 
 def _best(fn, repeat: int) -> float:

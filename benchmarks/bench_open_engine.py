@@ -9,7 +9,7 @@ Printed, each beside its baseline:
 
 - paper-sim1 (20 s, dt 2.5e-4), one run: the loop's wall time per RK4 step, before and after;
 - 1,000 paper-sim1 variants (link masses and K x U(0.8, 1.2)) over 20 s, metrics only
-  (``flexjoint.batch.run_batch``): runs per second, before and after (target: within 10 %);
+  (``flexjoint.scenario.batch.run_batch``): runs per second, before and after (target: within 10 %);
 - 2,000 such variants over 1 s (the short-run sweep): runs per second, before and after;
 - the user-written PD of docs/custom-controllers against the built-in ``pd``, per step in a
   single 20 s run and per run in a 1,000-run batch (target: within 1.3x);
@@ -62,7 +62,7 @@ if task == "single":
     res = simulate(sc)
     out = {"wall": res.meta["wall_time"], "steps": res.meta["steps"], "code": res.meta.get("code")}
 elif task in ("batch20", "batch1"):
-    from flexjoint.batch import run_batch
+    from flexjoint.scenario.batch import run_batch
     count, horizon = (1000, 20.0) if task == "batch20" else (2000, 1.0)
     run_batch(variants(16, min(horizon, 5.0), seed=1))  # warm: compiles the batch code
     scs = variants(count, horizon)
@@ -73,8 +73,8 @@ elif task in ("batch20", "batch1"):
 elif task == "objects":
     from flexjoint import presets
     from flexjoint.control import FeedbackLinearization, FlexibilityCompensator
-    from flexjoint.reference import paper_reference
-    from flexjoint.simulate import RK4, simulate_closed_loop
+    from flexjoint.model.reference import paper_reference
+    from flexjoint.engine.simulate import RK4, simulate_closed_loop
     arm = presets.paper_arm()
     ctrl = FeedbackLinearization(arm, kp=200, kd=5) + FlexibilityCompensator(arm.drive.r, gamma=[100, 10, 10])
     sc = load_scenario("paper-sim1", {"simulation.t_final": 2.0, "simulation.output_dt": 2.5e-4,
@@ -87,7 +87,7 @@ elif task == "objects":
     obj = time.perf_counter() - t0
     out = {"api": api, "objects": obj, "loop": res.meta["loop"], "code": res.meta.get("code")}
 elif task == "compile":
-    from flexjoint.batch import run_batch
+    from flexjoint.scenario.batch import run_batch
     sc = load_scenario(base_path, {"simulation.t_final": 0.05})
     t0 = time.perf_counter(); simulate(sc); single = time.perf_counter() - t0
     t0 = time.perf_counter(); run_batch(variants(8, 0.05)); batch = time.perf_counter() - t0

@@ -1,7 +1,7 @@
 """paper-sim1 (20 s simulated at its default dt): flexjoint's engines against a competent
 user's script, all timed in this process.
 
-- ``fast``: flexjoint's default engine (the compiled loop of ``flexjoint.fused``), compilation
+- ``fast``: flexjoint's default engine (the compiled loop of ``flexjoint.engine.fused``), compilation
   and warm-up timed separately;
 - ``reference``: the NumPy path (timed over a shorter horizon and reported per simulated second);
 - ``user script``: scipy ``solve_ivp`` (RK45, rtol 1e-6, atol 1e-8, max_step = dt) on the same
@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjoint import load_scenario, simulate
-from flexjoint.fuzzy import basis
-from flexjoint.presets import paper_arm
+from flexjoint import load_scenario
+from flexjoint.engine import simulate
+from flexjoint.control.fuzzy import basis
+from flexjoint.model.presets import paper_arm
 
 TARGET_WALL = 0.1  # s for the 20 s of paper-sim1 (issue 4)
 
@@ -96,7 +97,7 @@ def main() -> None:
     sc = load_scenario("paper-sim1")
     t_final, dt = sc.simulation.t_final, sc.simulation.dt
 
-    # the 20 s run takes the specialised code (flexjoint.specialised, auto mode); the warm-up call
+    # the 20 s run takes the specialised code (flexjoint.engine.specialised, auto mode); the warm-up call
     # compiles (or loads) that code
     compile_wall, _ = _timed({"simulation.t_final": 0.5})
     runs = [_timed({}) for _ in range(3)]

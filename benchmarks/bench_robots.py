@@ -36,16 +36,16 @@ import numpy as np
 from bench_mujoco_step import _best  # the same best-of-N timer (this folder is on sys.path)
 
 from flexjoint import load_scenario, presets
-from flexjoint.batch import run_batch
+from flexjoint.scenario.batch import run_batch
 from flexjoint.control import FeedbackLinearization, FlexibilityCompensator
-from flexjoint.fuzzy import FuzzyBasis
-from flexjoint.kernels import mass_and_bias
-from flexjoint.mjcf import realisable_inertias, to_mjcf
-from flexjoint.model import Drive, FlexibleArm
-from flexjoint.plant import rest_state
-from flexjoint.reference import Cubic
-from flexjoint.simulate import RK4, simulate_closed_loop
-from flexjoint.urdf import load_urdf
+from flexjoint.control.fuzzy import FuzzyBasis
+from flexjoint.model.kernels import mass_and_bias
+from flexjoint.model.mjcf import realisable_inertias, to_mjcf
+from flexjoint.model.arm import Drive, FlexibleArm
+from flexjoint.model.plant import rest_state
+from flexjoint.model.reference import Cubic
+from flexjoint.engine.simulate import RK4, simulate_closed_loop
+from flexjoint.model.urdf import load_urdf
 
 DT = 2.5e-4
 HORIZON = 2.0

@@ -3,7 +3,7 @@ cluster, against the batch engine alone, and the driver's peak memory against th
 
 - ``--runs`` (default 10000) seeded variants of paper-sim1 over ``--horizon`` s (default 1):
   K, J and the three link masses each x U(0.8, 1.2). Throughput in runs/s of
-  ``flexjoint sweep`` (local backend, every core) beside :func:`flexjoint.batch.run_batch` on
+  ``flexjoint sweep`` (local backend, every core) beside :func:`flexjoint.scenario.batch.run_batch` on
   the same scenarios in this process (the engine with no sweep around it).
 - The same sweep with ``--backend dask --workers 2`` (a local cluster of two single-threaded
   worker processes, started by the command): its wall time and overhead against local.
@@ -31,7 +31,7 @@ GOAL_DASK_OVERHEAD = 0.20
 
 CHILD = r'''
 import json, resource, sys, time, tracemalloc
-from flexjoint.sweep import run_sweep, read_table
+from flexjoint.studies.sweep import run_sweep, read_table
 args = json.loads(sys.argv[1])
 t0 = time.perf_counter()
 res = run_sweep("paper-sim1", args["out"], sample=args["sample"], samples=args["runs"], seed=1,
@@ -56,9 +56,9 @@ def child(out: Path, runs: int, horizon: float, backend: str = "local", workers:
 
 def engine_alone(runs: int, horizon: float) -> float:
     """runs/s of run_batch on the same scenarios, built from the same design (build time included)."""
-    from flexjoint.batch import run_batch
-    from flexjoint.scenario import _read, load_scenario, validate_raw
-    from flexjoint.sweep.design import make_design, parse_sample
+    from flexjoint.scenario.batch import run_batch
+    from flexjoint.scenario.schema import _read, load_scenario, validate_raw
+    from flexjoint.studies.sweep.design import make_design, parse_sample
 
     over = {"simulation.t_final": horizon}
     base = load_scenario("paper-sim1", over)

@@ -1,4 +1,4 @@
-"""The tuner's cost over the same runs through :func:`flexjoint.batch.run_batch`, in one process.
+"""The tuner's cost over the same runs through :func:`flexjoint.scenario.batch.run_batch`, in one process.
 
 A study of ``--trials`` trials (default 500) tunes FL + compensator on paper-sim1 (kp, kd and one
 gamma for every joint, TPE, batches of 8) over 4 conditions (nominal, model+20, payload,
@@ -24,9 +24,9 @@ from pathlib import Path
 import numba
 
 from flexjoint import load_scenario
-from flexjoint.batch import run_batch
-from flexjoint.matrices import condition_overrides
-from flexjoint.tune import tune
+from flexjoint.scenario.batch import run_batch
+from flexjoint.scenario.matrices import condition_overrides
+from flexjoint.studies.tune import tune
 
 TARGET_OVERHEAD = 0.10  # issue 21: the tuner adds at most 10 % to the same runs through run_batch
 PARAMS = ["controller.kp=loguniform(20,2000)", "controller.kd=loguniform(0.5,100)",
@@ -62,7 +62,7 @@ def main() -> None:
         base = load_scenario("paper-sim1", sets)
         cases = [condition_overrides(base, name) for name in OVER]
         trials = sorted(result.study.get_trials(deepcopy=False), key=lambda t: t.number)
-        from flexjoint.tune.space import overrides, parse_param
+        from flexjoint.studies.tune.space import overrides, parse_param
 
         params = [parse_param(p) for p in PARAMS]
         resolved = base.model_dump()

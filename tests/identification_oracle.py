@@ -1,6 +1,6 @@
-"""Logs of robots flexjoint did not simulate (test-only oracle for flexjoint.identification).
+"""Logs of robots flexjoint did not simulate (test-only oracle for flexjoint.studies.identification).
 
-scipy's DOP853 integrates the NumPy reference plant :func:`flexjoint.plant.flexible_dynamics`
+scipy's DOP853 integrates the NumPy reference plant :func:`flexjoint.model.plant.flexible_dynamics`
 with the rigid-body terms D(q) and C q' + G from Pinocchio (not flexjoint's dynamics or its
 compiled engine), under a motor-side PD with a rigid feedforward written here, along a Fourier
 excitation designed by ``flexjoint excite``. The log is what encoders and a torque sensor would
@@ -19,9 +19,9 @@ import numpy as np
 import pinocchio as pin
 from scipy.integrate import solve_ivp
 
-from flexjoint.model import FlexibleArm
-from flexjoint.plant import flexible_dynamics, rest_state
-from flexjoint.reference import Fourier
+from flexjoint.model.arm import FlexibleArm
+from flexjoint.model.plant import flexible_dynamics, rest_state
+from flexjoint.model.reference import Fourier
 
 LINK_COUNTS = 2**19
 MOTOR_COUNTS = 2**14

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from flexjoint.model import RigidArm
+from flexjoint.model.arm import RigidArm
 
 
 def _static(link) -> pin.SE3:

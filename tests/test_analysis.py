@@ -10,8 +10,9 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexjoint import load_scenario, simulate  # noqa: E402
-from flexjoint.errors import InputError  # noqa: E402
+from flexjoint import load_scenario
+from flexjoint.engine import simulate  # noqa: E402
+from flexjoint.util.errors import InputError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,7 @@ def test_result_plot_refuses_what_it_cannot_draw(result):
 
 def test_cli_figures_are_drawn_by_the_same_functions(result, tmp_path, monkeypatch):
     """flexjoint run's figures (plots.run_figures) call the functions result.plot dispatches to."""
-    from flexjoint import plots
+    from flexjoint.results import plots
 
     called = []
     for kind, fn in list(plots.KINDS.items()):
@@ -75,7 +76,7 @@ def test_a_set_run_records_its_overrides(tmp_path):
 
     from click.testing import CliRunner
 
-    from flexjoint.cli import main
+    from flexjoint.cli.main import main
 
     res = CliRunner().invoke(main, ["run", "paper-sim1", "--set", "drive.K=5e4", "--set", "simulation.t_final=0.1",
                                     "--out", str(tmp_path)])
@@ -88,7 +89,7 @@ def test_a_set_run_records_its_overrides(tmp_path):
 
 
 def test_a_horizon_shorter_than_the_reference_warns_once(capsys):
-    from flexjoint import api
+    from flexjoint.scenario import api
 
     api._warned.clear()
     for _ in range(2):
@@ -105,9 +106,9 @@ def test_animation_of_a_run_folder_and_of_a_result(tmp_path):
     from click.testing import CliRunner
     from PIL import Image
 
-    from flexjoint.animate import joint_positions
-    from flexjoint.cli import main
-    from flexjoint.dynamics import end_effector
+    from flexjoint.results.animate import joint_positions
+    from flexjoint.cli.main import main
+    from flexjoint.model.dynamics import end_effector
 
     run = tmp_path / "run"
     res = CliRunner().invoke(main, ["run", "paper-sim1", "--set", "simulation.t_final=1.0", "--no-figures",

@@ -14,11 +14,11 @@ from flexjoint.control import (
 from flexjoint.control.adaptive_fuzzy import robust_update
 from flexjoint.control.exact_linearization import poles_to_gains
 from flexjoint.control.pd_gravity import _motor_reference
-from flexjoint.errors import InputError
-from flexjoint.kernels import mass_and_bias as fast_terms
-from flexjoint.plant import flexible_dynamics, rest_state
-from flexjoint.reference import Cubic, Septic, Sinusoid
-from flexjoint.simulate import RK4, simulate_closed_loop
+from flexjoint.util.errors import InputError
+from flexjoint.model.kernels import mass_and_bias as fast_terms
+from flexjoint.model.plant import flexible_dynamics, rest_state
+from flexjoint.model.reference import Cubic, Septic, Sinusoid
+from flexjoint.engine.simulate import RK4, simulate_closed_loop
 
 ARM = presets.paper_arm()
 
@@ -136,7 +136,8 @@ def test_projection_removes_only_the_outward_part_on_the_boundary():
 
 
 def test_projection_bounds_the_weights_in_closed_loop():
-    from flexjoint import load_scenario, simulate
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
 
     sc = load_scenario("paper-sim1", {"controller.weight_bound": 0.05, "simulation.t_final": 2.0})
     res = simulate(sc)

@@ -1,15 +1,15 @@
-"""flexjoint.batch: many runs, metrics only, equal to one-by-one simulation."""
+"""flexjoint.scenario.batch: many runs, metrics only, equal to one-by-one simulation."""
 
 import math
 
 import numpy as np
 import pytest
 
-from flexjoint import simulate
-from flexjoint.batch import iter_batch, run_batch
-from flexjoint.compare import conditions, controllers
-from flexjoint.metrics import summary
-from flexjoint.scenario import load_scenario
+from flexjoint.engine import simulate
+from flexjoint.scenario.batch import iter_batch, run_batch
+from flexjoint.studies.compare import conditions, controllers
+from flexjoint.results.metrics import summary
+from flexjoint.scenario.schema import load_scenario
 
 
 def _scenario(controller: str, condition: str, t_final: float, **extra):
@@ -32,7 +32,7 @@ def _assert_row_matches(row: dict, ref: dict) -> None:
 
 
 def test_batch_rows_equal_one_by_one_simulation():
-    """Every row equals flexjoint.metrics.summary of the same run simulated alone, for model-based,
+    """Every row equals flexjoint.results.metrics.summary of the same run simulated alone, for model-based,
     adaptive and diverging controllers under the conditions (noise falls back to the Python loop)."""
     scenarios = [_scenario(c, k, 0.3) for c, k in CASES]
     rows = run_batch(scenarios, chunk=4)

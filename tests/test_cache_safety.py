@@ -25,7 +25,7 @@ What numba does (``numba/core/caching.py``, numba 0.68.1; line numbers of that f
   per-process), so racing processes all compile and the last writer wins.
 
 Known numba gaps (both reproduced below on toy modules as strict xfails, so a fix in numba
-shows up as XPASS), and flexjoint's guard against each (``flexjoint._numba_cache``, imported
+shows up as XPASS), and flexjoint's guard against each (``flexjoint.util.numba_cache``, imported
 first by ``flexjoint/__init__.py``; section 4 proves it on flexjoint's own kernels):
 
 - numba#1833 / #9483 (PR #8396 open): a change in a *different file* whose jitted function is
@@ -610,7 +610,7 @@ def test_interleaved_saves_of_two_signatures_do_not_swap_code(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
-# 4. flexjoint's guards against both gaps (flexjoint._numba_cache), on flexjoint's own files
+# 4. flexjoint's guards against both gaps (flexjoint.util.numba_cache), on flexjoint's own files
 
 def _package_dir() -> Path:
     spec = importlib.util.find_spec("flexjoint")  # locates the package without importing it
@@ -666,7 +666,7 @@ def _cache_probe(x):
 
 PROBE_WORKER = r'''
 import json
-import flexjoint.fused as fused
+import flexjoint.engine.fused as fused
 probe = fused._cache_probe
 value = probe(2)
 st = probe.stats
@@ -961,7 +961,7 @@ def test_flexjoint_stamp_covers_every_compiled_module(tmp_path):
     assert rep["outside"] == {"cli.py": False, "report.py": False, os.path.join("sweep", "runner.py"): False}
 
 
-# If numba's internals are not as flexjoint._numba_cache expects, importing flexjoint warns once
+# If numba's internals are not as flexjoint.util.numba_cache expects, importing flexjoint warns once
 # and numba's default caching applies; nothing breaks. Each mode runs in its own process.
 FALLBACK_WORKER = r'''
 import json, sys, warnings
@@ -977,7 +977,7 @@ with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     from flexjoint import kernels
     value = kernels.arm_block(0.75)
-from flexjoint._numba_cache import CacheSafetyWarning
+from flexjoint.util.numba_cache import CacheSafetyWarning
 cache = kernels.arm_block._cache
 print(json.dumps({"warnings": [str(w.message) for w in caught if issubclass(w.category, CacheSafetyWarning)],
                   "value": value, "expected": kernels.arm_block.py_func(0.75),

@@ -1,4 +1,4 @@
-"""The C backend of the generated code (flexjoint.specialised.csource / cmodule) against the
+"""The C backend of the generated code (flexjoint.engine.specialised.csource / cmodule) against the
 numba backend, and the cache around it: named by what the code is made of, built once across
 processes started together, honest notices, and numba where there is no C compiler.
 
@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexjoint import load_scenario, simulate, specialised
-from flexjoint.batch import run_batch
-from flexjoint.errors import InputError
-from flexjoint.specialised import cmodule
+from flexjoint import load_scenario
+from flexjoint.engine import simulate, specialised
+from flexjoint.scenario.batch import run_batch
+from flexjoint.util.errors import InputError
+from flexjoint.engine.specialised import cmodule
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,10 +70,10 @@ def test_general_c_code_matches_numba_and_runs_batches_in_lanes(monkeypatch):
     assert fast.meta["code"] == ref.meta["code"] == "general"
     np.testing.assert_array_equal(fast.x, ref.x)
     np.testing.assert_array_equal(fast.tau, ref.tau)
-    from flexjoint import engine
+    from flexjoint.engine import run as engine
 
     jobs = [_short("paper-sim1-nocomp", 0.05, **{"drive.K": k}) for k in (1.4e4, 1.5e4, 1.6e4)]
-    from flexjoint.api import prepare
+    from flexjoint.scenario.api import prepare
 
     prepared = [prepare(j) for j in jobs]
     plans = [specialised.plan(arm, c, r, None) for _, arm, c, r, _ in prepared]
@@ -93,7 +94,7 @@ def test_library_is_named_by_its_text_alone(tmp_path, monkeypatch):
     monkeypatch.setenv("FLEXJOINT_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("FLEXJOINT_BACKEND", "c")
     monkeypatch.setattr(specialised, "_loaded", {})
-    from flexjoint.api import prepare
+    from flexjoint.scenario.api import prepare
 
     def module(sc):
         _, arm, c, r, kw = prepare(sc)

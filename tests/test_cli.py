@@ -7,7 +7,7 @@ import sys
 import pytest
 from click.testing import CliRunner
 
-from flexjoint.cli import main
+from flexjoint.cli.main import main
 
 
 def _run(args):
@@ -127,7 +127,7 @@ def test_divergence_exits_3_and_keeps_partial_results(tmp_path):
 
 def test_console_script_reports_errors_without_traceback(tmp_path):
     """The installed entry point, end to end in a subprocess."""
-    proc = subprocess.run([sys.executable, "-m", "flexjoint.cli", "run", "paper-sim1", "--set", "drive.K=0"],
+    proc = subprocess.run([sys.executable, "-m", "flexjoint.cli.main", "run", "paper-sim1", "--set", "drive.K=0"],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "flexjoint: error: drive.K: Input should be greater than 0 (got 0)"
@@ -139,7 +139,7 @@ def test_robots_lists_the_robot_files_a_scenario_takes():
     joints and the tips a chain can end at; every built-in robot scenario's file is among them."""
     import tomllib
 
-    from flexjoint.scenario import scenario_dir
+    from flexjoint.scenario.schema import scenario_dir
 
     res = _run(["robots"])
     assert res.exit_code == 0, res.output

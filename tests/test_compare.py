@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from flexjoint.cli import main
-from flexjoint.compare import compare, conditions, controllers, plan, select
-from flexjoint.errors import InputError
+from flexjoint.cli.main import main
+from flexjoint.studies.compare import compare, conditions, controllers, plan, select
+from flexjoint.util.errors import InputError
 
 
 def test_every_named_controller_and_condition_validates():
     """Each controller under each condition is a valid scenario (checked before anything runs);
     on an electric scenario the torque laws run under the current loop, and the electric-only
     entries are refused on a torque-driven one."""
-    from flexjoint.compare import applicable
+    from flexjoint.studies.compare import applicable
 
     ctrls, conds = applicable(controllers(), False), applicable(conditions(), False)
     runs = plan("paper-sim1", ctrls, conds)
@@ -77,7 +77,7 @@ def test_cli_compare_and_help(tmp_path):
 
 
 def test_findings_tell_diverged_lost_and_rescued_apart():
-    from flexjoint.compare_report import findings
+    from flexjoint.studies.compare_report import findings
 
     def row(c, k, status="ok", e=0.01, mise=1e-6):
         return {"controller": c, "condition": k, "status": status, "max_abs_error": [e, e, e],
@@ -101,12 +101,12 @@ def test_findings_tell_diverged_lost_and_rescued_apart():
 
 
 def test_a_numerical_failure_is_a_row_not_a_crash(monkeypatch):
-    import flexjoint.api
-    from flexjoint import compare as cmp
+    import flexjoint.scenario.api
+    from flexjoint.studies import compare as cmp
 
     def broken(scenario):
         raise np.linalg.LinAlgError("Singular matrix")
 
-    monkeypatch.setattr(flexjoint.api, "simulate", broken)
+    monkeypatch.setattr(flexjoint.scenario.api, "simulate", broken)
     row = cmp.execute(cmp.plan("paper-sim1", ["fl"], ["nominal"])[0])
     assert row["status"] == "failed (LinAlgError: Singular matrix)" and np.isnan(row["mise"])

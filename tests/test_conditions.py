@@ -3,10 +3,12 @@
 import numpy as np
 import pytest
 
-from flexjoint import build, dynamics, load_scenario, presets, simulate
-from flexjoint.conditions import Disturbance, MeasurementNoise, saturate
-from flexjoint.errors import InputError
-from flexjoint.kinematics import frames
+from flexjoint.scenario import build
+from flexjoint import dynamics, load_scenario, presets
+from flexjoint.engine import simulate
+from flexjoint.model.conditions import Disturbance, MeasurementNoise, saturate
+from flexjoint.util.errors import InputError
+from flexjoint.model.kinematics import frames
 
 ARM = presets.paper_rigid_arm()
 

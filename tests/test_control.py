@@ -18,8 +18,8 @@ from flexjoint.control import (
     error_dynamics_matrix,
     lyapunov_p,
 )
-from flexjoint.fuzzy import FuzzyBasis, basis
-from flexjoint.kernels import mass_and_bias as fast_terms
+from flexjoint.control.fuzzy import FuzzyBasis, basis
+from flexjoint.model.kernels import mass_and_bias as fast_terms
 
 ARM = presets.paper_arm()
 

@@ -10,9 +10,10 @@ import pytest
 from click.testing import CliRunner
 
 import flexjoint
-from flexjoint import load_scenario, presets, simulate
-from flexjoint.cli import main
-from flexjoint.errors import InputError
+from flexjoint import load_scenario, presets
+from flexjoint.engine import simulate
+from flexjoint.cli.main import main
+from flexjoint.util.errors import InputError
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "custom-controllers"
 SCENARIO = DOCS / "my-pd.toml"
@@ -54,8 +55,8 @@ def test_the_python_loop_runs_the_same_law_when_asked():
 
 def test_from_python_composed_with_a_builtin(my_laws):
     from flexjoint.control import FlexibilityCompensator
-    from flexjoint.reference import paper_reference
-    from flexjoint.simulate import RK4, simulate_closed_loop
+    from flexjoint.model.reference import paper_reference
+    from flexjoint.engine.simulate import RK4, simulate_closed_loop
 
     arm = presets.paper_arm()
     ctrl = my_laws.MyPD(arm, kp=2000.0, kd=100.0) + FlexibilityCompensator(arm.drive.r, gamma=[100, 10, 10])
@@ -84,7 +85,7 @@ def test_state_is_integrated_and_named(tmp_path):
 
 
 def test_batches_and_sweeps_take_user_laws():
-    from flexjoint.batch import run_batch
+    from flexjoint.scenario.batch import run_batch
 
     variants = [load_scenario(SCENARIO, {"simulation.t_final": 0.2, "controller.kp": kp}) for kp in (1500.0, 2500.0)]
     rows = run_batch(variants)
@@ -154,7 +155,7 @@ def test_importable_modules_and_entry_points(monkeypatch, my_laws):
 _NAMES = """
 import sys
 from flexjoint import load_scenario
-from flexjoint.api import prepare
+from flexjoint.scenario.api import prepare
 from flexjoint import specialised
 names = []
 for path, overrides in [(sys.argv[1], {}), ("paper-sim1", {}), ("paper-sim2", {}), ("paper-sim1-electric", {}),
@@ -208,7 +209,7 @@ def test_an_unchanged_law_compiles_once_across_processes(tmp_path):
     assert edited != text
     law.write_text(edited)
     (tmp_path / "my-pd.toml").write_text(SCENARIO.read_text())
-    run = ["-m", "flexjoint.cli", "run", "my-pd.toml", "--no-figures", "--set", "simulation.t_final=0.05"]
+    run = ["-m", "flexjoint.cli.main", "run", "my-pd.toml", "--no-figures", "--set", "simulation.t_final=0.05"]
     first = _python([*run, "--out", "a"], "11", cwd=tmp_path)
     second = _python([*run, "--out", "b"], "12", cwd=tmp_path)
     assert "compiling" in first.stderr

@@ -1,5 +1,5 @@
-"""Rigid-body dynamics of :mod:`flexjoint.dynamics` (eq. (1) of the paper,
-D(q) q'' + C(q, q') q' + G(q) = tau) and its compiled twin :mod:`flexjoint.kernels`.
+"""Rigid-body dynamics of :mod:`flexjoint.model.dynamics` (eq. (1) of the paper,
+D(q) q'' + C(q, q') q' + G(q) = tau) and its compiled twin :mod:`flexjoint.model.kernels`.
 
 Checked three independent ways:
 
@@ -23,8 +23,9 @@ import pytest
 from helpers import assert_close
 from pinocchio_oracle import to_pinocchio
 
-from flexjoint import dynamics, kernels, presets
-from flexjoint.model import FlexibleArm, RigidArm
+from flexjoint import dynamics, presets
+from flexjoint.model import kernels
+from flexjoint.model.arm import FlexibleArm, RigidArm
 
 N_STATES = 20
 RTOL_ORACLE = 1e-9

@@ -10,17 +10,16 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flexjoint import presets
-from flexjoint.control import (CurrentLoop, FeedbackLinearization, FlexibilityCompensator,
-                               PassivityBased, VoltageControl)
-from flexjoint.dynamics import mass_and_bias as numpy_terms
-from flexjoint.errors import InputError
-from flexjoint.fuzzy import FuzzyBasis
-from flexjoint.kernels import mass_and_bias as fast_terms
-from flexjoint.mjcf import to_mjcf
-from flexjoint.model import Drive, FlexibleArm
-from flexjoint.plant import currents, energy, flexible_dynamics, rest_state
-from flexjoint.reference import Septic, paper_reference
-from flexjoint.simulate import RK4, simulate_closed_loop
+from flexjoint.control import CurrentLoop, FeedbackLinearization, FlexibilityCompensator, PassivityBased, VoltageControl
+from flexjoint.model.dynamics import mass_and_bias as numpy_terms
+from flexjoint.util.errors import InputError
+from flexjoint.control.fuzzy import FuzzyBasis
+from flexjoint.model.kernels import mass_and_bias as fast_terms
+from flexjoint.model.mjcf import to_mjcf
+from flexjoint.model.arm import Drive, FlexibleArm
+from flexjoint.model.plant import currents, energy, flexible_dynamics, rest_state
+from flexjoint.model.reference import Septic, paper_reference
+from flexjoint.engine.simulate import RK4, simulate_closed_loop
 
 CIRCUIT = {"R": 1.6, "L": 4.8e-3, "kb": 0.26, "km": 0.26}
 
@@ -92,8 +91,9 @@ def test_batch_lanes_match_single_runs():
     """The metrics-only batch (SIMD lanes of the specialised code) of the electric scenario equals
     its single runs, voltage, current, supply energy and motor torque included, with and without
     inductance."""
-    from flexjoint import load_scenario, simulate
-    from flexjoint.batch import run_batch
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
+    from flexjoint.scenario.batch import run_batch
 
     scenarios = [load_scenario("paper-sim1-electric", {"simulation.t_final": 0.2, "drive.R": r}) for r in (1.5, 1.6)]
     scenarios += [load_scenario("paper-sim1-electric", {"simulation.t_final": 0.2, "drive.L": 0.0})]  # quasi-static
@@ -109,7 +109,8 @@ def test_batch_lanes_match_single_runs():
 
 
 def test_step_bound_names_the_electrical_pole():
-    from flexjoint import load_scenario, simulate
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
 
     with pytest.raises(InputError, match=r"electrical pole R/L = 1\.6e\+04 /s"):
         simulate(load_scenario("paper-sim1-electric", {"drive.L": 1e-4, "simulation.t_final": 0.01}))
@@ -205,7 +206,7 @@ def test_voltage_law_tracks_and_is_refused_where_singular():
     rings at the 40 V supply, kp = 20 /s without a supply limit runs away."""
     arm = electric_arm()
     x0 = rest_state(arm, np.zeros(3), preload=True)
-    from flexjoint.dynamics import mass_matrix
+    from flexjoint.model.dynamics import mass_matrix
 
     runs = {kp: simulate_closed_loop(arm, VoltageControl(arm, vc_kp=kp), paper_reference(), t_final=20.0,
                                      solver=RK4(2.5e-4), x0=x0, v_max=None if kp > 10 else 40.0)
@@ -240,7 +241,8 @@ def test_torque_law_on_an_electric_drive_needs_the_current_loop():
 def test_electric_metrics_and_pbc_under_the_current_loop():
     """metrics.json of an electric run: peak voltage, current, and supply energy; the
     passivity-based baseline runs on the electric plant under the current loop."""
-    from flexjoint import load_scenario, simulate
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
 
     res = simulate(load_scenario("paper-sim1-electric", {"simulation.t_final": 0.5}))
     m = res.metrics
@@ -269,7 +271,7 @@ def test_an_electric_runs_timeseries_holds_its_circuit(tmp_path, inductance):
     at the written rate, 1 kHz) is below 1 % of max |v|."""
     from click.testing import CliRunner
 
-    from flexjoint.cli import main
+    from flexjoint.cli.main import main
 
     out = tmp_path / "run"
     res = CliRunner().invoke(main, ["run", "paper-sim1-electric", "--out", str(out), "--no-figures", "--set",

@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from flexjoint import export, load_scenario, simulate, specialised
-from flexjoint.api import prepare
-from flexjoint.cli import main
-from flexjoint.errors import InputError
-from flexjoint.export.compiler import STRICT, find, shared_library
+from flexjoint import export, load_scenario
+from flexjoint.engine import simulate, specialised
+from flexjoint.scenario.api import prepare
+from flexjoint.cli.main import main
+from flexjoint.util.errors import InputError
+from flexjoint.util.compiler import STRICT, find, shared_library
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "custom-controllers"
 needs_cc = pytest.mark.skipif(find() is None, reason="no C compiler")  # gcc is part of the test machine's image
@@ -297,7 +298,7 @@ def test_the_harness_example_builds_and_tracks_the_run(tmp_path):
     sets = {"simulation.t_final": 0.1, "reference.duration": 0.1}
     flags = " ".join(f"--set {k}={v}" for k, v in sets.items())
     subprocess.run(["make", "-f", str(here / "Makefile"), f"GEN={tmp_path / 'gen'}", f"BIN={tmp_path / 'harness'}",
-                    f"FLEXJOINT={sys.executable} -m flexjoint.cli", f"SET={flags}"], check=True, capture_output=True)
+                    f"FLEXJOINT={sys.executable} -m flexjoint.cli.main", f"SET={flags}"], check=True, capture_output=True)
     for substeps in (1, 4):
         calls = 400 // substeps
         proc = subprocess.run([str(tmp_path / "harness"), "--calls", str(calls), "--substeps", str(substeps)],

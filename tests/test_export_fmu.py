@@ -8,8 +8,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from flexjoint import export, load_scenario, simulate
-from flexjoint.export.compiler import find
+from flexjoint import export, load_scenario
+from flexjoint.engine import simulate
+from flexjoint.util.compiler import find
 
 fmpy = pytest.importorskip("fmpy", reason="FMPy is in the test extra")
 from fmpy import simulate_fmu  # noqa: E402

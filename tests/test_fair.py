@@ -6,8 +6,8 @@ from click.testing import CliRunner
 
 pytest.importorskip("optuna")
 
-from flexjoint.cli import main  # noqa: E402
-from flexjoint.fair_report import lost, score  # noqa: E402
+from flexjoint.cli.main import main  # noqa: E402
+from flexjoint.studies.fair_report import lost, score  # noqa: E402
 
 SETS = ["--set", "simulation.t_final=0.5", "--set", "reference.duration=2"]
 
@@ -64,7 +64,7 @@ def test_bad_input_is_one_line(tmp_path, args, text):
 def test_when_both_tuned_laws_lose_a_condition_the_answer_compares_the_ones_both_hold():
     from types import SimpleNamespace
 
-    from flexjoint.fair_report import findings
+    from flexjoint.studies.fair_report import findings
 
     def rows(**mise):
         return {c: {"status": "ok" if m < 1 else "diverged at t=1 s (x)", "mise": m, "max_abs_error": [0.01]}

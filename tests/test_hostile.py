@@ -9,7 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from flexjoint import InputError, load_scenario
-from flexjoint.cli import main
+from flexjoint.cli.main import main
 
 
 @pytest.mark.parametrize("overrides,field", [
@@ -64,7 +64,7 @@ def test_wrong_types_are_not_converted(overrides, field):
      "GiB, limit 4 GiB"),
 ])
 def test_runs_are_sized_before_they_start(overrides, field, text):
-    from flexjoint import simulate
+    from flexjoint.engine import simulate
 
     with pytest.raises(InputError) as info:
         simulate(load_scenario("paper-sim1", overrides))
@@ -124,12 +124,12 @@ def test_a_varied_label_is_refused_and_a_bad_grid_value_before_anything_runs(tmp
 
 
 def test_an_unexpected_error_is_called_a_bug_not_a_traceback(monkeypatch):
-    import flexjoint.api
+    import flexjoint.scenario.api
 
     def broken(scenario):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(flexjoint.api, "simulate", broken)
+    monkeypatch.setattr(flexjoint.scenario.api, "simulate", broken)
     res = CliRunner().invoke(main, ["run", "paper-sim1", "--no-figures", "--out", "/tmp/flexjoint-test-bug"])
     assert res.exit_code == 1 and "internal error (RuntimeError: boom); this is a bug" in res.output
     assert "Traceback" not in res.output
@@ -138,7 +138,7 @@ def test_an_unexpected_error_is_called_a_bug_not_a_traceback(monkeypatch):
 def test_a_second_sweep_into_the_same_folder_is_refused(tmp_path):
     import fcntl
 
-    from flexjoint.sweep import run_sweep
+    from flexjoint.studies.sweep import run_sweep
 
     out = tmp_path / "s"
     out.mkdir()
@@ -153,7 +153,7 @@ def test_a_second_sweep_into_the_same_folder_is_refused(tmp_path):
 
 
 def test_a_csv_of_foreign_rows_is_refused():
-    from flexjoint.sweep import store
+    from flexjoint.studies.sweep import store
 
     with pytest.raises(InputError, match="no run_id column"):
         import tempfile

@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from flexjoint import InputError, load_scenario
-from flexjoint.cli import main
+from flexjoint.cli.main import main
 
 SHORT = ["--set", "simulation.t_final=0.01"]
 
@@ -130,7 +130,7 @@ def test_ctrl_c_in_a_dask_sweep_is_one_line(tmp_path):
     which stops with exit 130 and one line, and no worker prints a traceback."""
     pytest.importorskip("distributed")
     out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "flexjoint.cli", "sweep", "paper-sim1", "--out", str(out), "--sample",
+    cmd = [sys.executable, "-m", "flexjoint.cli.main", "sweep", "paper-sim1", "--out", str(out), "--sample",
            "drive.K=uniform(0.8,1.2)*", "--samples", "4000", "--set", "simulation.t_final=1", "--backend", "dask",
            "--workers", "2", "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -155,15 +155,15 @@ def test_switching_the_kind_says_which_keys_it_keeps(capsys):
 
 
 def test_figures_name_the_scenario_and_what_was_varied(tmp_path):
-    from flexjoint import simulate
+    from flexjoint.engine import simulate
 
     res = simulate(load_scenario("paper-sim1", {"simulation.t_final": 0.05}), warn=False)
     for kind in ("errors", "torques", "weights"):
         assert res.meta["scenario"] in res.plot(kind).axes[0].get_title()
     assert res.plot("errors", title="mine").axes[0].get_title() == "mine"
-    from flexjoint.sweep import run_sweep
-    from flexjoint.sweep.plot import figure, parameters
-    from flexjoint.sweep.store import find_table, read_table
+    from flexjoint.studies.sweep import run_sweep
+    from flexjoint.studies.sweep.plot import figure, parameters
+    from flexjoint.studies.sweep.store import find_table, read_table
 
     out = tmp_path / "s"
     run_sweep("paper-sim1", out, grid=["drive.K=1e4,2e4"], overrides={"simulation.t_final": 0.01}, quiet=True)

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flexjoint import InputError, load_scenario
-from flexjoint.scenario import parse_assignment
+from flexjoint.scenario.schema import parse_assignment
 
 KEYS = ["drive.K", "drive.J", "drive.r", "drive.B", "simulation.dt", "simulation.t_final", "simulation.output_dt",
         "simulation.control_rate", "simulation.max_state", "simulation.solver", "controller.kind", "controller.kp",

@@ -1,4 +1,4 @@
-"""Identification (flexjoint.identification) on logs flexjoint did not write.
+"""Identification (flexjoint.studies.identification) on logs flexjoint did not write.
 
 The logs come from tests/identification_oracle.py: scipy's DOP853 on the NumPy reference plant
 with Pinocchio's rigid-body terms, drive values different on every joint, a Fourier excitation
@@ -22,12 +22,12 @@ from click.testing import CliRunner
 
 import identification_oracle as oracle
 from flexjoint import load_scenario
-from flexjoint.build import build
-from flexjoint.cli import main
-from flexjoint.errors import InputError
-from flexjoint.identification import identify
-from flexjoint.model import Drive, FlexibleArm
-from flexjoint.reference import Fourier
+from flexjoint.scenario.build import build
+from flexjoint.cli.main import main
+from flexjoint.util.errors import InputError
+from flexjoint.studies.identification import identify
+from flexjoint.model.arm import Drive, FlexibleArm
+from flexjoint.model.reference import Fourier
 
 # ``flexjoint excite paper-sim1 --period 6 --harmonics 4 --starts 2 --dq-max 1.5 --q-range 1``
 # (max_iterations=60): condition number 535 (best random start 1977)
@@ -106,7 +106,7 @@ def paper_friction(logs_folder):
 
 @pytest.fixture(scope="session")
 def panda(logs_folder):
-    from flexjoint.urdf import resolve
+    from flexjoint.model.urdf import resolve
 
     scenario = load_scenario("panda-elastic")
     nominal = scenario._built[0]
@@ -169,7 +169,7 @@ def test_fourier_and_friction_compiled_match_numpy_and_a_run_closes_the_loop(tmp
     give the NumPy loop's states (reference.Fourier.derivatives, plant.flexible_dynamics). Then
     (one compiled structure for both) a ``flexjoint run`` of it is valid DATA: identify its
     folder and get its drive back."""
-    from flexjoint import simulate
+    from flexjoint.engine import simulate
 
     short = {**FOURIER_FRICTION, "simulation.t_final": 0.25}
     fast = simulate(load_scenario("paper-sim1", {**short, "simulation.engine": "fast"}))
@@ -206,10 +206,10 @@ def test_fourier_and_friction_compiled_match_numpy_and_a_run_closes_the_loop(tmp
 
 @pytest.mark.parametrize("hold", ["linear", "zoh"])
 def test_playback_matches_numpy_rk4(paper, hold):
-    """flexjoint.engine.run_playback (the compiled plant under a logged torque, linear between
+    """flexjoint.engine.run.run_playback (the compiled plant under a logged torque, linear between
     samples or held) against RK4 of plant.flexible_dynamics written here."""
-    from flexjoint.identification.playback import Playback
-    from flexjoint.plant import flexible_dynamics
+    from flexjoint.studies.identification.playback import Playback
+    from flexjoint.model.plant import flexible_dynamics
 
     rigid = load_scenario("paper-sim1")._built[0].rigid
     arm = FlexibleArm(rigid, Drive(r=0.04, n=3, **PAPER_TRUTH))
@@ -252,8 +252,8 @@ def test_paper_arm_drive_within_intervals_and_tolerances(paper, tmp_path):
     assert np.all(v.rms["tau"] < 1.5 * PAPER_NOISE)  # the torque residual is the sensor's noise
     assert np.all(v.rms["q"] < 0.01)
     # the outputs: a runnable scenario with the identified drive, the report and its figure
-    from flexjoint import simulate
-    from flexjoint.identification.report import write_identification
+    from flexjoint.engine import simulate
+    from flexjoint.studies.identification.report import write_identification
 
     paths = write_identification(result, tmp_path / "id")
     assert paths["figure"].stat().st_size > 10_000
@@ -442,7 +442,7 @@ def test_bad_options_are_one_line_exit_2(tmp_path, args, message):
 
 
 def test_a_singular_regressor_names_what_it_cannot_tell_apart():
-    from flexjoint.identification.statistics import check_rank
+    from flexjoint.studies.identification.statistics import check_rank
 
     rng = np.random.default_rng(0)
     a = rng.normal(size=(200, 4))
@@ -475,8 +475,8 @@ def test_regressor_and_base_parameters_match_pinocchio(robot):
     """Y(q, q', q'') phi and the base regressor Y_b beta give Pinocchio's inverse dynamics."""
     import pinocchio as pin
 
-    from flexjoint.identification.regressor import base_parameters, link_torques, regressor, standard_parameters
-    from flexjoint.urdf import resolve
+    from flexjoint.studies.identification.regressor import base_parameters, link_torques, regressor, standard_parameters
+    from flexjoint.model.urdf import resolve
 
     name = {"paper": "paper-sim1", "panda": "panda-elastic"}[robot]
     scenario = load_scenario(name)
@@ -500,7 +500,7 @@ def test_regressor_and_base_parameters_match_pinocchio(robot):
 # --- excitation design --------------------------------------------------------------------------------
 
 def test_excite_designs_a_fourier_scenario_within_the_limits(tmp_path):
-    from flexjoint.identification import excite
+    from flexjoint.studies.identification import excite
 
     design = excite("paper-sim1", period=4.0, harmonics=3, periods=2, q_range=0.5, dq_max=1.0, tau_max=8.0,
                     starts=1, max_iterations=15)

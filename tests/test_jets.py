@@ -1,9 +1,9 @@
-"""Taylor-mode inverse dynamics of :mod:`flexjoint.jets`: tau(t) = ID(q(t), q'(t), q''(t)) and
+"""Taylor-mode inverse dynamics of :mod:`flexjoint.model.jets`: tau(t) = ID(q(t), q'(t), q''(t)) and
 its time derivatives along a motion, by truncated-series arithmetic through Newton-Euler.
 
 Checked against:
 
-- the NumPy reference :func:`flexjoint.dynamics.inverse_dynamics` (order-0 coefficient);
+- the NumPy reference :func:`flexjoint.model.dynamics.inverse_dynamics` (order-0 coefficient);
 - Pinocchio's analytical RNEA derivatives (``computeRNEADerivatives``), an oracle we did not
   write, for the first-order coefficient (both along a trajectory and for independent q, q',
   q'' series);
@@ -21,9 +21,10 @@ import numpy as np
 import pytest
 from helpers import assert_close
 
-from flexjoint import dynamics, jets, presets
-from flexjoint.errors import InputError
-from flexjoint.model import FlexibleArm
+from flexjoint import dynamics, presets
+from flexjoint.model import jets
+from flexjoint.util.errors import InputError
+from flexjoint.model.arm import FlexibleArm
 
 ARMS = {
     "paper": presets.paper_rigid_arm,

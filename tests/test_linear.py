@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from flexjoint import presets
-from flexjoint.dynamics import mass_matrix
-from flexjoint.linear import equilibrium, gravity_jacobian, linearize, matrices
-from flexjoint.model import Drive, FlexibleArm
-from flexjoint.plant import flexible_dynamics, stiffest_mode
+from flexjoint.model.dynamics import mass_matrix
+from flexjoint.model.linear import equilibrium, gravity_jacobian, linearize, matrices
+from flexjoint.model.arm import Drive, FlexibleArm
+from flexjoint.model.plant import flexible_dynamics, stiffest_mode
 
 Q0 = np.array([0.3, 0.5, -0.4])
 

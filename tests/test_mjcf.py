@@ -1,9 +1,9 @@
-"""The MJCF export of :mod:`flexjoint.mjcf`, loaded in MuJoCo and held to flexjoint's own model:
+"""The MJCF export of :mod:`flexjoint.model.mjcf`, loaded in MuJoCo and held to flexjoint's own model:
 
-- MuJoCo's mass matrix (``mj_fullM``) is blockdiag(D(q), diag(J)) of :mod:`flexjoint.dynamics`;
+- MuJoCo's mass matrix (``mj_fullM``) is blockdiag(D(q), diag(J)) of :mod:`flexjoint.model.dynamics`;
 - its bias force ``qfrc_bias`` is h = C(q, q') q' + G(q) on the links and 0 on the rotors; its
   passive force is the tendon spring K (r theta - q), -r K (r theta - q) plus the rotor damping
-  -B theta'; its accelerations are those of :func:`flexjoint.plant.flexible_dynamics`;
+  -B theta'; its accelerations are those of :func:`flexjoint.model.plant.flexible_dynamics`;
 - an open-loop run (0.2 s) in MuJoCo's RK4 agrees with flexjoint's plant integrated by the same
   RK4 to rounding, and with a tight DOP853 solution to the RK4 truncation error (checked to
   shrink at 4th order).
@@ -24,9 +24,9 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from flexjoint import dynamics, plant, presets
-from flexjoint.errors import InputError
-from flexjoint.mjcf import INTEGRATORS, realisable_inertias, to_mjcf
-from flexjoint.model import Drive, FlexibleArm
+from flexjoint.util.errors import InputError
+from flexjoint.model.mjcf import INTEGRATORS, realisable_inertias, to_mjcf
+from flexjoint.model.arm import Drive, FlexibleArm
 
 DT = 2.5e-4  # paper-sim1's step
 RTOL_M = 1e-10  # mass matrix and bias force, relative to the largest entry

@@ -7,8 +7,9 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from flexjoint import load_scenario, simulate
-from flexjoint.cli import main
+from flexjoint import load_scenario
+from flexjoint.engine import simulate
+from flexjoint.cli.main import main
 
 from helpers import assert_same_runaway
 
@@ -43,7 +44,7 @@ def test_fast_engine_gives_the_reference_divergence_of_paper_sim2():
     = 5000 law amplifies rounding (1e-17 at t = 0.06 s, 3e-11 at 0.078 s, measured), so the
     step at which each engine crosses max_state depends on the CPU's BLAS kernels: the window and
     the agreement before the runaway are held, and the compiled forms to the bit."""
-    from flexjoint.batch import run_batch
+    from flexjoint.scenario.batch import run_batch
 
     fast = simulate(load_scenario("paper-sim2"))
     ref = simulate(load_scenario("paper-sim2", {"simulation.engine": "reference"}))

@@ -5,9 +5,10 @@ V' = -v1' K1 v1 - v2' K2 v2 (Appendix B, eq. B.9, with gains K1, K2)."""
 
 import numpy as np
 
-from flexjoint import load_scenario, simulate
-from flexjoint.dynamics import coriolis_matrix, mass_and_bias, mass_matrix
-from flexjoint.presets import paper_rigid_arm
+from flexjoint import load_scenario
+from flexjoint.engine import simulate
+from flexjoint.model.dynamics import coriolis_matrix, mass_and_bias, mass_matrix
+from flexjoint.model.presets import paper_rigid_arm
 
 
 def test_the_christoffel_product_by_polarisation():
@@ -22,7 +23,7 @@ def test_the_christoffel_product_by_polarisation():
 
 
 def test_lyapunov_function_decreases_as_the_theorem_says():
-    from flexjoint.reference import paper_reference
+    from flexjoint.model.reference import paper_reference
 
     lam, k1, k2 = 20.0, np.array([1.0, 2.0, 3.0]), 1.5
     sc = load_scenario("paper-sim1", {"controller": {"kind": "pbc", "pbc_lambda": lam, "pbc_k1": k1.tolist(),

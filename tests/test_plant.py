@@ -1,4 +1,4 @@
-"""The flexible-joint plant of :mod:`flexjoint.plant`: the Spong model of the paper, eq. (4)-(5),
+"""The flexible-joint plant of :mod:`flexjoint.model.plant`: the Spong model of the paper, eq. (4)-(5),
 
     D(q) q'' + C(q, q') q' + G(q) = K (r theta - q) - phi
     J theta'' + B theta' + r K (r theta - q) = tau_m
@@ -15,8 +15,9 @@ import math
 import numpy as np
 import pytest
 
-from flexjoint import dynamics, kernels, plant, presets
-from flexjoint.model import Drive, FlexibleArm, Link, RigidArm
+from flexjoint import dynamics, plant, presets
+from flexjoint.model import kernels
+from flexjoint.model.arm import Drive, FlexibleArm, Link, RigidArm
 
 #: |lambda dt| limit of classical RK4 on the imaginary axis (2 sqrt 2).
 RK4_LIMIT = 2.0 * math.sqrt(2.0)

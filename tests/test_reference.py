@@ -7,18 +7,10 @@ import doctest
 import numpy as np
 import pytest
 
-from flexjoint import reference as reference_module
+from flexjoint.model import reference as reference_module
 from flexjoint.control.base import RefSample
-from flexjoint.errors import InputError
-from flexjoint.reference import (
-    Cubic,
-    Fourier,
-    Quintic,
-    Septic,
-    Sinusoid,
-    make_reference,
-    paper_reference,
-)
+from flexjoint.util.errors import InputError
+from flexjoint.model.reference import Cubic, Fourier, Quintic, Septic, Sinusoid, make_reference, paper_reference
 
 Q0 = np.array([0.0, -0.3, 1.2])
 Q1 = np.array([1.5, 0.4, -0.8])

@@ -1,4 +1,4 @@
-"""Robots from URDF files (flexjoint.urdf, flexjoint.chain) against Pinocchio loaded from the same
+"""Robots from URDF files (flexjoint.model.urdf, flexjoint.model.chain) against Pinocchio loaded from the same
 file by its own parser (urdfdom, C++), and MuJoCo on the exported flexible model.
 
 Real robots come from the example-robot-data package (in the [test] extra): the Franka Emika
@@ -14,11 +14,11 @@ import pinocchio as pin
 import pytest
 
 from flexjoint import dynamics, plant
-from flexjoint.errors import InputError
-from flexjoint.kernels import mass_and_bias
-from flexjoint.mjcf import to_mjcf
-from flexjoint.model import Drive, FlexibleArm, Joint, Link, RigidArm, modified_dh, transform
-from flexjoint.urdf import load_urdf, resolve
+from flexjoint.util.errors import InputError
+from flexjoint.model.kernels import mass_and_bias
+from flexjoint.model.mjcf import to_mjcf
+from flexjoint.model.arm import Drive, FlexibleArm, Joint, Link, RigidArm, modified_dh, transform
+from flexjoint.model.urdf import load_urdf, resolve
 
 ROBOTS = {  # name -> (file in example-robot-data, tip)
     "panda": ("panda_description/urdf/panda.urdf", "panda_hand"),
@@ -199,7 +199,7 @@ def test_modified_dh_matches_the_same_arm_in_standard_dh():
 def test_dh_presets_are_unchanged_bit_for_bit():
     """A DH arm's internal arrays are its DH factors exactly (no frame change on the way)."""
     from flexjoint import presets
-    from flexjoint.model import _dh_static
+    from flexjoint.model.arm import _dh_static
 
     arm = presets.paper_rigid_arm()
     assert arm._frame0 is None and arm._gravity0 is not None
@@ -304,8 +304,8 @@ def test_joint_model_validates_its_fields():
 
 def test_robot_scenarios_build_and_run():
     """panda-elastic (7 joints) and ur5-elastic (6) build from their URDF files and run."""
-    from flexjoint import simulate
-    from flexjoint.scenario import load_scenario
+    from flexjoint.engine import simulate
+    from flexjoint.scenario.schema import load_scenario
 
     for name, n in (("panda-elastic", 7), ("ur5-elastic", 6)):
         sc = load_scenario(name, {"simulation.t_final": 0.05})
@@ -344,7 +344,7 @@ t_final = 0.1
 def test_scenario_urdf_path_is_relative_to_the_scenario_file(tmp_path, monkeypatch):
     from click.testing import CliRunner
 
-    from flexjoint.cli import main
+    from flexjoint.cli.main import main
 
     path = _user_scenario(tmp_path, 'urdf = "robots/small.urdf"\nbase = "base"\ntip = "tool"')
     monkeypatch.chdir("/")
@@ -355,7 +355,7 @@ def test_scenario_urdf_path_is_relative_to_the_scenario_file(tmp_path, monkeypat
 
 
 def test_gear_ratio_defaults_to_the_files_reductions(tmp_path):
-    from flexjoint.scenario import load_scenario
+    from flexjoint.scenario.schema import load_scenario
 
     path = _user_scenario(tmp_path, 'urdf = "robots/small.urdf"', drive="J = 4e-5\nB = 1e-4\nK = 7000.0")
     with pytest.raises(InputError, match=r"drive.r: .*small.urdf gives no <transmission> reduction for j3; set drive.r"):
@@ -380,7 +380,7 @@ def test_gear_ratio_defaults_to_the_files_reductions(tmp_path):
 def test_robot_scenario_errors_are_one_line_exit_2(tmp_path, arm, overrides, message):
     from click.testing import CliRunner
 
-    from flexjoint.cli import main
+    from flexjoint.cli.main import main
 
     path = _user_scenario(tmp_path, arm)
     args = ["run", path, "--no-figures", "--out", str(tmp_path / "out")]
@@ -401,7 +401,7 @@ def re_search(pattern: str, text: str) -> bool:
 def test_list_shows_the_robot_scenarios():
     from click.testing import CliRunner
 
-    from flexjoint.cli import main
+    from flexjoint.cli.main import main
 
     res = CliRunner().invoke(main, ["list"])
     assert res.exit_code == 0 and "panda-elastic" in res.output and "ur5-elastic" in res.output
@@ -412,7 +412,7 @@ def test_robot_package_missing_is_an_install_hint(monkeypatch):
     install command, not a traceback."""
     from importlib import metadata
 
-    from flexjoint.scenario import load_scenario
+    from flexjoint.scenario.schema import load_scenario
 
     real = metadata.distribution
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import flexjoint
-from flexjoint.build import build
-from flexjoint.errors import InputError
-from flexjoint.scenario import dump_scenario, list_scenarios, load_scenario
+from flexjoint.scenario.build import build
+from flexjoint.util.errors import InputError
+from flexjoint.scenario.schema import dump_scenario, list_scenarios, load_scenario
 
 PAPER = ("paper-sim1", "paper-sim1-nocomp", "paper-sim2", "paper-sim2-stiff")
 CALIBRATED = ("paper-sim1-calibrated", "paper-sim2-calibrated")
@@ -208,7 +208,7 @@ def test_preload_and_initial_angles():
                  "reference.cos": [0.02, 0.01]}),
 ])
 def test_reference_kinds_from_scenarios(kind, params, tmp_path):
-    from flexjoint.scenario import dump_scenario
+    from flexjoint.scenario.schema import dump_scenario
 
     sc = load_scenario("paper-sim1", {"reference.kind": kind, **params})
     _, _, ref = build(sc)
@@ -221,7 +221,7 @@ def test_reference_kinds_from_scenarios(kind, params, tmp_path):
 
 
 def test_conditions_round_trip_through_the_resolved_file(tmp_path):
-    from flexjoint.scenario import dump_scenario
+    from flexjoint.scenario.schema import dump_scenario
 
     sc = load_scenario("paper-sim1", {"payload.mass": 1.5, "disturbance.kind": "sine", "disturbance.amplitude": 2.0,
                                       "noise.q": 1e-4, "noise.seed": 7, "actuator.tau_max": 8.0,
@@ -259,8 +259,8 @@ def test_the_key_reference_is_written_from_the_schema():
     """The site's "Scenario keys" page comes from the schema: every field of every section and of
     every controller part is there, with its meaning."""
     from flexjoint.control.registry import builtin
-    from flexjoint.scenario import _SECTIONS
-    from flexjoint.scenario_keys import SECTIONS, markdown
+    from flexjoint.scenario.schema import _SECTIONS
+    from flexjoint.scenario.keys import SECTIONS, markdown
 
     text = markdown()
     for section in SECTIONS:

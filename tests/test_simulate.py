@@ -4,17 +4,13 @@ import numpy as np
 import pytest
 
 from flexjoint import presets
-from flexjoint.control import (
-    DecentralizedAdaptiveFuzzy,
-    FeedbackLinearization,
-    FlexibilityCompensator,
-)
-from flexjoint.errors import InputError
-from flexjoint.fuzzy import FuzzyBasis
-from flexjoint.kernels import mass_and_bias as fast_terms
-from flexjoint.plant import rest_state
-from flexjoint.reference import paper_reference
-from flexjoint.simulate import RK4, Adaptive, rk4_step_bound, simulate_closed_loop
+from flexjoint.control import DecentralizedAdaptiveFuzzy, FeedbackLinearization, FlexibilityCompensator
+from flexjoint.util.errors import InputError
+from flexjoint.control.fuzzy import FuzzyBasis
+from flexjoint.model.kernels import mass_and_bias as fast_terms
+from flexjoint.model.plant import rest_state
+from flexjoint.model.reference import paper_reference
+from flexjoint.engine.simulate import RK4, Adaptive, rk4_step_bound, simulate_closed_loop
 
 from helpers import assert_same_runaway
 
@@ -118,7 +114,7 @@ def test_reference_and_fast_engines_agree_over_short_horizon():
 
 def _general_only() -> set[str]:
     """Named controllers whose compiled form is general code only (Taylor-mode dynamics)."""
-    from flexjoint.compare import controllers
+    from flexjoint.studies.compare import controllers
     from flexjoint.control.registry import parts
 
     return {name for name, entry in controllers().items() if any(c.specialisable is False for c in parts(entry["kind"]))}
@@ -130,13 +126,14 @@ GENERAL_ONLY = _general_only()
 @pytest.fixture(params=["general", "specialised"])
 def code(request, monkeypatch):
     """Run a test with the fast engine's general loop, then with specialised code
-    (flexjoint.specialised) wherever the structure has it."""
+    (flexjoint.engine.specialised) wherever the structure has it."""
     monkeypatch.setenv("FLEXJOINT_SPECIALISE", "always" if request.param == "specialised" else "never")
     return request.param
 
 
 def _engines(overrides, scenario: str = "paper-sim1"):
-    from flexjoint import load_scenario, simulate
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
 
     fast = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "fast"}))
     ref = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "reference"}))
@@ -144,7 +141,7 @@ def _engines(overrides, scenario: str = "paper-sim1"):
 
 
 def _named_controllers():
-    from flexjoint.compare import controllers
+    from flexjoint.studies.compare import controllers
 
     return {k: {kk: vv for kk, vv in v.items() if kk not in ("description", "drive")} for k, v in controllers().items()}
 
@@ -157,7 +154,7 @@ def test_compiled_loop_matches_the_numpy_reference(name, code):
     # The literal Simulation 2 law (alpha = gamma = 5000) amplifies rounding differences by about
     # e^(600 t): any two correct implementations part by 1e-9 after ~0.07 s, so the dafc family is
     # compared over 0.05 s (its divergence time is compared below and in test_paper_slow.py).
-    from flexjoint.compare import controllers
+    from flexjoint.studies.compare import controllers
 
     horizon = 0.05 if name.startswith("dafc") else 1.0
     scenario = "paper-sim1-electric" if controllers()[name].get("drive") == "electric" else "paper-sim1"
@@ -209,10 +206,10 @@ def test_compiled_loop_matches_the_numpy_reference_on_any_arm(rigid, code):
     """The compiled loop is general in n: FL (17) + compensator (18)/(35) on a planar 2-dof arm and
     random 3- and 5-dof arms with full inertia tensors, COMs and offsets gives the NumPy
     reference's states. Specialised code covers the first two; general twists and 5 joints are
-    beyond it (flexjoint.specialised.structure), so those run general code either way."""
-    from flexjoint.dynamics import mass_and_bias as numpy_terms
-    from flexjoint.model import Drive, FlexibleArm
-    from flexjoint.reference import Cubic
+    beyond it (flexjoint.engine.specialised.structure), so those run general code either way."""
+    from flexjoint.model.dynamics import mass_and_bias as numpy_terms
+    from flexjoint.model.arm import Drive, FlexibleArm
+    from flexjoint.model.reference import Cubic
 
     n = rigid.n
     arm = FlexibleArm(rigid, Drive(r=np.full(n, 0.02), J=np.full(n, 5e-4), B=np.full(n, 1e-3), K=np.full(n, 2e4), n=n))

@@ -1,4 +1,4 @@
-"""Specialised code (flexjoint.specialised) and the closed-form dynamics it is built on.
+"""Specialised code (flexjoint.engine.specialised) and the closed-form dynamics it is built on.
 
 The closed form is checked against Pinocchio (an oracle flexjoint did not write); the
 specialised loops against the general compiled loop and, through tests/test_simulate.py (its
@@ -14,10 +14,11 @@ import pinocchio as pin
 import pytest
 from pinocchio_oracle import to_pinocchio
 
-from flexjoint import engine, load_scenario, presets, simulate, specialised
-from flexjoint.closed_form import closed_form, pattern
-from flexjoint.kernels import pack_arm
-from flexjoint.model import Link, RigidArm
+from flexjoint.engine import run as engine, simulate, specialised
+from flexjoint import load_scenario, presets
+from flexjoint.model.closed_form import closed_form, pattern
+from flexjoint.model.kernels import pack_arm
+from flexjoint.model.arm import Link, RigidArm
 
 
 def _evaluate(arm: RigidArm, q, dq):
@@ -75,7 +76,7 @@ def test_closed_form_uses_the_arms_zeros():
     assert len(cf.coefficients) < 25
     _, _, general = _evaluate(ARMS["random3"], np.zeros(3), np.zeros(3))
     assert general.trig == (1, 2) and general.outputs[1] != 0 and len(general.coefficients) > 3 * len(cf.coefficients)
-    from flexjoint.api import prepare
+    from flexjoint.scenario.api import prepare
 
     _, arm, ctrl, ref, _ = prepare(load_scenario("paper-sim1", {"arm.links.1.alpha": 0.3}))
     assert specialised.structure(specialised.plan(arm, ctrl, ref, None), "specialised") is None  # a general twist
@@ -119,7 +120,7 @@ def test_one_module_serves_every_parameter_set_of_a_structure(monkeypatch):
     runs = [_variant(f, k, t_final=0.5) for f, k in ((1.0, 1.5e4), (1.15, 1.2e4), (0.85, 1.8e4))]
     modules = set()
     for sc in runs:
-        from flexjoint.api import prepare
+        from flexjoint.scenario.api import prepare
 
         _, arm, ctrl, ref, kw = prepare(sc)
         plan = specialised.plan(arm, ctrl, ref, None)
@@ -137,7 +138,7 @@ def test_one_module_serves_every_parameter_set_of_a_structure(monkeypatch):
 def test_batch_groups_rows_by_structure(monkeypatch):
     """A batch whose rows differ in their zero pattern (a link offset) runs each group through its
     own code; every row equals the general loop's."""
-    from flexjoint.batch import run_batch
+    from flexjoint.scenario.batch import run_batch
 
     scenarios = [_variant(1.0, t_final=0.3), _variant(1.1, t_final=0.3),
                  load_scenario("paper-sim1", {"simulation.t_final": 0.3, "arm.links.2.offset": 0.1})]
@@ -160,7 +161,7 @@ def test_unsupported_pieces_use_the_general_loop(monkeypatch):
 def test_generated_module_is_named_by_structure_and_sources(monkeypatch, tmp_path):
     """The module file is written to FLEXJOINT_CACHE_DIR, once, under a name that changes with
     the structure; an unwritable cache directory means the Python loop, with a warning."""
-    from flexjoint.api import prepare
+    from flexjoint.scenario.api import prepare
 
     monkeypatch.setenv("FLEXJOINT_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(specialised, "_loaded", {})
@@ -198,8 +199,8 @@ def test_simd_lanes_equal_the_general_loop_run_by_run(monkeypatch, extra):
     """11 runs (a group of 8 lanes and a padded group of 3), two of them diverging at their own
     step: each row equals the general loop's, and a diverging lane neither stops nor disturbs the
     others."""
-    from flexjoint.batch import run_batch
-    from flexjoint.specialised.lanes import LANES
+    from flexjoint.scenario.batch import run_batch
+    from flexjoint.engine.specialised.lanes import LANES
 
     kps = [200.0, 150.0, 5e6, 250.0, 300.0, 180.0, 220.0, 120.0, 260.0, 2e7, 210.0]
     scenarios = _kp_variants(kps, extra=extra)
@@ -219,8 +220,8 @@ def test_simd_lanes_equal_the_general_loop_run_by_run(monkeypatch, extra):
 
 
 def test_simd_lanes_are_used_for_groups_of_lanes(monkeypatch):
-    from flexjoint.api import prepare
-    from flexjoint.specialised.lanes import LANES
+    from flexjoint.scenario.api import prepare
+    from flexjoint.engine.specialised.lanes import LANES
 
     monkeypatch.setenv("FLEXJOINT_SPECIALISE", "always")
     jobs = [prepare(sc) for sc in _kp_variants([200.0] * (LANES + 1), t_final=0.01)]
@@ -241,7 +242,7 @@ def test_lane_exp_is_within_two_ulp_of_libm():
     stays NaN."""
     from numba import njit
 
-    from flexjoint.specialised.lanes import _exp_lines
+    from flexjoint.engine.specialised.lanes import _exp_lines
 
     namespace = {"math": math, "np": np, "POW2": np.ldexp(1.0, np.arange(-1074, 1024))}
     body = "\n".join("        " + line for line in _exp_lines("y", "xs[i]"))

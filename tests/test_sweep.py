@@ -12,11 +12,11 @@ import pytest
 from click.testing import CliRunner
 
 import flexjoint
-from flexjoint.cli import main
-from flexjoint.errors import InputError
-from flexjoint.metrics import summary
-from flexjoint.sweep import read_table, run_sweep, store
-from flexjoint.sweep.design import lookup, make_design, parse_grid, parse_sample, run_id
+from flexjoint.cli.main import main
+from flexjoint.util.errors import InputError
+from flexjoint.results.metrics import summary
+from flexjoint.studies.sweep import read_table, run_sweep, store
+from flexjoint.studies.sweep.design import lookup, make_design, parse_grid, parse_sample, run_id
 
 SHORT = {"simulation.t_final": 0.2}
 
@@ -228,7 +228,7 @@ def test_cli_sweep_refuses_a_table_of_the_other_format(tmp_path):
 
 
 def test_missing_dask_says_how_to_install(monkeypatch):
-    from flexjoint.sweep import backends
+    from flexjoint.studies.sweep import backends
 
     monkeypatch.setitem(sys.modules, "dask.distributed", None)
     with pytest.raises(InputError, match=r"^--backend: dask is not installed; install the cluster extra: "
@@ -248,7 +248,7 @@ def _wait_for_rows(path, count, proc, timeout=600):
 
 def test_ctrl_c_keeps_every_finished_run_and_a_rerun_resumes(tmp_path):
     out = tmp_path / "s"
-    args = [sys.executable, "-m", "flexjoint.cli", "sweep", "paper-sim1", "--out", str(out),
+    args = [sys.executable, "-m", "flexjoint.cli.main", "sweep", "paper-sim1", "--out", str(out),
             "--set", "simulation.t_final=1.0", "--sample", "drive.K=uniform(0.9,1.1)*", "--samples", "400",
             "--chunk", "2", "--threads", "1", "--quiet"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

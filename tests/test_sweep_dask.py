@@ -14,7 +14,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed", reason="the cluster extra (dask[distributed]) is not installed")
 
-from flexjoint.sweep import read_table, run_sweep  # noqa: E402
+from flexjoint.studies.sweep import read_table, run_sweep  # noqa: E402
 
 SWEEP = dict(sample=["drive.K=uniform(0.8,1.2)*", "drive.J=uniform(0.8,1.2)*"], samples=400, seed=5,
              overrides={"simulation.t_final": 2.0})
@@ -54,7 +54,7 @@ def test_dask_sweep_survives_a_killed_worker_and_equals_local(tmp_path):
         pids = watcher.run(os.getpid)  # worker address -> process id
         out = tmp_path / "dask"
         sweep = subprocess.Popen(
-            [sys.executable, "-m", "flexjoint.cli", "sweep", "paper-sim1", "--out", str(out), "--backend", "dask",
+            [sys.executable, "-m", "flexjoint.cli.main", "sweep", "paper-sim1", "--out", str(out), "--backend", "dask",
              "--scheduler", address, "--chunk", "2", "--seed", "5", "--samples", "400", "--quiet",
              "--sample", SWEEP["sample"][0], "--sample", SWEEP["sample"][1], "--set", "simulation.t_final=2.0"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

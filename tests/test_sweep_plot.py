@@ -10,9 +10,9 @@ import pytest
 from matplotlib.collections import PathCollection
 from matplotlib.colors import LogNorm
 
-from flexjoint.errors import InputError
-from flexjoint.sweep.plot import figure, parameters, status_class, summary, sweep_plot
-from flexjoint.sweep.store import write_table
+from flexjoint.util.errors import InputError
+from flexjoint.studies.sweep.plot import figure, parameters, status_class, summary, sweep_plot
+from flexjoint.studies.sweep.store import write_table
 
 KS = [10.0, 100.0, 1000.0, 10000.0]
 JS = [0.01, 0.1, 1.0]

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from flexjoint.cli import main
-from flexjoint.errors import InputError
-from flexjoint.scenario import load_scenario
-from flexjoint.sweep import run_sweep
-from flexjoint.sweep.design import make_design, parse_sample
-from flexjoint.sweep.stats import LOST_TRACKING, markdown, summary, wilson
+from flexjoint.cli.main import main
+from flexjoint.util.errors import InputError
+from flexjoint.scenario.schema import load_scenario
+from flexjoint.studies.sweep import run_sweep
+from flexjoint.studies.sweep.design import make_design, parse_sample
+from flexjoint.studies.sweep.stats import LOST_TRACKING, markdown, summary, wilson
 
 
 def test_wilson_interval_matches_the_closed_form():
@@ -96,7 +96,7 @@ def test_sweep_summary_and_distribution_plots_from_the_cli(tmp_path):
 
 
 def test_distribution_figure_axes_have_units():
-    from flexjoint.sweep.distribution import distribution_figure
+    from flexjoint.studies.sweep.distribution import distribution_figure
 
     rows = _rows()
     fig = distribution_figure(rows, ["drive.K", "drive.J"], "mise", "ecdf", by="drive.K")

@@ -17,13 +17,14 @@ from click.testing import CliRunner
 
 pytest.importorskip("optuna")
 
-from flexjoint import load_scenario, simulate  # noqa: E402
-from flexjoint.cli import main  # noqa: E402
-from flexjoint.errors import InputError  # noqa: E402
-from flexjoint.tune import tune  # noqa: E402
-from flexjoint.tune.objective import Limit, Objective  # noqa: E402
-from flexjoint.tune.space import overrides, parse_param  # noqa: E402
-from flexjoint.tune.study import LOST, result  # noqa: E402
+from flexjoint import load_scenario
+from flexjoint.engine import simulate  # noqa: E402
+from flexjoint.cli.main import main  # noqa: E402
+from flexjoint.util.errors import InputError  # noqa: E402
+from flexjoint.studies.tune import tune  # noqa: E402
+from flexjoint.studies.tune.objective import Limit, Objective  # noqa: E402
+from flexjoint.studies.tune.space import overrides, parse_param  # noqa: E402
+from flexjoint.studies.tune.study import LOST, result  # noqa: E402
 
 SHORT = {"simulation.t_final": 0.5, "reference.duration": 2.0}  # the first quarter of a 2 s move
 PARAMS = ["controller.kp=loguniform(50,1000)", "controller.kd=loguniform(1,50)"]
@@ -167,7 +168,7 @@ def test_bad_input_is_one_line_before_anything_runs(tmp_path, args, field, text)
 
 
 def test_a_second_tune_into_the_same_folder_is_refused(tmp_path):
-    from flexjoint.guard import only_one
+    from flexjoint.util.guard import only_one
 
     (tmp_path / "t").mkdir()
     with only_one(tmp_path / "t", ".tune.lock", "flexjoint tune"):
@@ -176,7 +177,7 @@ def test_a_second_tune_into_the_same_folder_is_refused(tmp_path):
 
 
 def _command(out, trials, *extra):
-    return [sys.executable, "-m", "flexjoint.cli", "tune", "paper-sim1", "--out", str(out), "--trials", str(trials),
+    return [sys.executable, "-m", "flexjoint.cli.main", "tune", "paper-sim1", "--out", str(out), "--trials", str(trials),
             "--seed", "7", "--batch", "4", "--param", PARAMS[0], "--param", PARAMS[1], "--set",
             "simulation.t_final=2", "--set", "reference.duration=2", "--over", "nominal,model+20", "--quiet", *extra]
 
@@ -203,7 +204,7 @@ def test_kill_9_loses_at_most_the_batch_in_flight_and_resuming_equals_the_uninte
     proc.wait()
     import optuna
 
-    from flexjoint.tune.journal import storage
+    from flexjoint.studies.tune.journal import storage
 
     states = [t.state.name for t in optuna.load_study(study_name="flexjoint", storage=storage(out)).trials]
     assert 4 <= states.count("COMPLETE") < 16  # killed part-way
@@ -225,7 +226,7 @@ def _completed(study):
 def test_a_batch_killed_while_it_was_asked_is_asked_again_from_its_start(tmp_path, asked):
     import optuna
 
-    from flexjoint.tune.journal import storage
+    from flexjoint.studies.tune.journal import storage
 
     sets = {"simulation.t_final": 0.3, "reference.duration": 2.0}
     whole = tune("paper-sim1", tmp_path / "whole", PARAMS, 8, seed=3, sets=sets, batch=4)
@@ -323,7 +324,7 @@ def test_a_killed_dask_worker_costs_no_trial(tmp_path):
         log.close()
     import optuna
 
-    from flexjoint.tune.journal import storage
+    from flexjoint.studies.tune.journal import storage
 
     study = optuna.load_study(study_name="flexjoint", storage=storage(out))
     assert [(t.number, t.params, t.value, t.state.name) for t in study.get_trials(deepcopy=False)] == _trials(local)

@@ -16,12 +16,13 @@ pytest.importorskip("viser", reason="the view extra (viser) is not installed: pi
 from click.testing import CliRunner  # noqa: E402
 from view_helpers import poses_at, recording, rotation, smooth_move, write_run_folder  # noqa: E402
 
-from flexjoint.cli import main  # noqa: E402
-from flexjoint.errors import InputError  # noqa: E402
-from flexjoint.presets import paper_rigid_arm  # noqa: E402
-from flexjoint.urdf import load_urdf, resolve  # noqa: E402
-from flexjoint.view import MAX_FACES, view, view_run  # noqa: E402
-from flexjoint.visuals import BASE, link_frames, robot_figure, stick_figure  # noqa: E402
+from flexjoint.cli.main import main  # noqa: E402
+from flexjoint.util.errors import InputError  # noqa: E402
+from flexjoint.model.presets import paper_rigid_arm  # noqa: E402
+from flexjoint.model.urdf import load_urdf, resolve  # noqa: E402
+from flexjoint.results.view import MAX_FACES, view  # noqa: E402
+from flexjoint.scenario.run_folder import view_run  # noqa: E402
+from flexjoint.results.visuals import BASE, link_frames, robot_figure, stick_figure  # noqa: E402
 
 ROBOTS = {  # name -> (file in example-robot-data, tip), as in test_robots.py
     "panda": ("panda_description/urdf/panda.urdf", "panda_hand"),
@@ -232,7 +233,8 @@ def test_result_view_shows_inline_in_jupyter(tmp_path):
     writes it when given a path; a robot run's result knows its robot file."""
     from IPython.core.interactiveshell import InteractiveShell
 
-    from flexjoint import load_scenario, simulate
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
 
     result = simulate(load_scenario("paper-sim1", {"simulation.t_final": 0.2}))
     page = result.view(tmp_path / "r.html", fps=20)
@@ -261,7 +263,7 @@ def test_a_run_that_turns_non_finite_is_shown_up_to_there():
 def test_collada_without_pycollada_says_what_to_install(monkeypatch):
     import trimesh.exchange.dae  # noqa: F401  (imported first: it keeps the import failure for the whole process)
 
-    from flexjoint import meshes
+    from flexjoint.results import meshes
 
     monkeypatch.setitem(sys.modules, "collada", None)
     meshes._read.cache_clear()

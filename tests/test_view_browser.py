@@ -31,7 +31,7 @@ webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is in the
 
 from view_helpers import smooth_move, write_run_folder  # noqa: E402
 
-from flexjoint.view import view_run  # noqa: E402
+from flexjoint.scenario.run_folder import view_run  # noqa: E402
 
 #: The flags of a headless, sandbox-less, offline Chromium with software WebGL.
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from flexjoint import load_scenario
-from flexjoint.scenario import dump_scenario
+from flexjoint.scenario.schema import dump_scenario
 
 
 def write_run_folder(folder: Path, scenario: str, t: np.ndarray, q: np.ndarray, q_ref: np.ndarray) -> Path:

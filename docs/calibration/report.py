@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import flexjoint
-from flexjoint.sweep import read_table
+from flexjoint.studies.sweep import read_table
 
 HERE = Path(__file__).parent
 TARGET = {"sim1": 1.057e-5, "sim2": 2.22e-5}

@@ -1,6 +1,6 @@
 """A linear design on the flexible plant, run on the nonlinear one (docs/controllers.md).
 
-1. ``flexjoint.linear.linearize`` gives the paper arm's plant (4)-(5) about the equilibrium at
+1. ``flexjoint.model.linear.linearize`` gives the paper arm's plant (4)-(5) about the equilibrium at
    the target pose (springs holding gravity) as a python-control ``StateSpace``.
 2. ``control.lqr`` designs a state-feedback gain on it.
 3. That gain runs in flexjoint as a user-written controller (:class:`LQR`, the Law protocol of
@@ -17,11 +17,11 @@ import numpy as np
 from pydantic import Field
 
 from flexjoint.control import CompositeSingularPerturbation, Law, LawParams
-from flexjoint.linear import linearize
-from flexjoint.plant import rest_state
-from flexjoint.presets import paper_arm
-from flexjoint.reference import Septic
-from flexjoint.simulate import RK4, simulate_closed_loop
+from flexjoint.model.linear import linearize
+from flexjoint.model.plant import rest_state
+from flexjoint.model.presets import paper_arm
+from flexjoint.model.reference import Septic
+from flexjoint.engine.simulate import RK4, simulate_closed_loop
 
 TARGET = np.array([0.6, 0.5, 0.4])
 

@@ -32,7 +32,7 @@ NOMINAL = {"J": 2e-4, "B": 1e-3, "K": 1.5e4}
 
 def flexjoint(*args: str) -> str:
     print("$ flexjoint " + " ".join(args), flush=True)
-    out = subprocess.run([sys.executable, "-m", "flexjoint.cli", *args], capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "flexjoint.cli.main", *args], capture_output=True, text=True)
     print(out.stdout, end="", flush=True)
     if out.returncode:
         sys.exit(f"failed ({out.returncode}): {out.stderr}")
@@ -65,7 +65,8 @@ def main() -> None:
 
     flexjoint("identify", str(work / "log.csv"), "--scenario", "paper-sim1", "--out", str(HERE / "result"))
 
-    from flexjoint import load_scenario, simulate
+    from flexjoint import load_scenario
+    from flexjoint.engine import simulate
 
     identified = load_scenario(HERE / "result" / "identified.toml").drive
     rows = {}

@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from flexjoint import load_scenario, simulate
+from flexjoint import load_scenario
+from flexjoint.engine import simulate
 
 
 def per_step(name: str, t_final: float, repeat: int, **sets) -> float:

@@ -2,7 +2,7 @@
 robust modifications of the adaptive-control literature that the paper does not use.
 
 Two implementations, on purpose: :func:`adaptive_fuzzy_law` and :func:`robust_update` are the
-NumPy reference (on :mod:`flexjoint.fuzzy`); :func:`fuzzy_law` is the one definition the
+NumPy reference (on :mod:`flexjoint.control.fuzzy`); :func:`fuzzy_law` is the one definition the
 compiled loops are traced from (docs/architecture.md).
 """
 
@@ -13,8 +13,8 @@ import math
 import numpy as np
 from pydantic import Field
 
-from ..errors import InputError
-from ..fuzzy import FuzzyBasis
+from ..util.errors import InputError
+from .fuzzy import FuzzyBasis
 from .law import LawParams, per_joint_values
 
 Weights = float | list[float] | list[list[float]]
@@ -50,7 +50,7 @@ def fuzzy_values(gain: np.ndarray, scale: FuzzyScaling | FuzzyBasis, p: np.ndarr
 
 
 def _mu_p(x):
-    # mu_P of eq. (22), 2x^2 up to 0.5 and 1 - 2(x - 1)^2 up to 1 (the reading of flexjoint.fuzzy.mu_p)
+    # mu_P of eq. (22), 2x^2 up to 0.5 and 1 - 2(x - 1)^2 up to 1 (the reading of flexjoint.control.fuzzy.mu_p)
     xc = np.clip(x, 0.0, 1.0)
     return np.where(xc <= 0.5, 2.0 * xc * xc, 1.0 - 2.0 * ((xc - 1.0) * (xc - 1.0)))
 

@@ -11,7 +11,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..reference import RefSample  # noqa: F401  (the controllers' reference input, defined with the trajectories)
+from ..model.reference import RefSample  # noqa: F401  (the controllers' reference input, defined with the trajectories)
 
 
 class Measurement(NamedTuple):

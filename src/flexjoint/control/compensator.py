@@ -8,8 +8,8 @@ import numpy as np
 
 from pydantic import Field
 
-from ..errors import InputError
-from ..fuzzy import FuzzyBasis
+from ..util.errors import InputError
+from .fuzzy import FuzzyBasis
 from .adaptive_fuzzy import (
     AdaptiveFuzzyParams,
     FuzzyScaling,

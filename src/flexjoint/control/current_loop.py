@@ -1,6 +1,6 @@
 """A PI current loop under any torque law: the torque laws on an electrically driven arm.
 
-An electric drive (:class:`~flexjoint.model.Drive` with R, L, kb, km) takes the motor voltage.
+An electric drive (:class:`~flexjoint.model.arm.Drive` with R, L, kb, km) takes the motor voltage.
 A torque law (eq. (17), the compensator, sp, pbc, ...) asks for a motor torque tau*; this stage
 turns it into the voltage that makes the armature current follow i* = tau* / km:
 
@@ -45,7 +45,7 @@ class CurrentLoop(Law):
 
     def prepare(self, params, model):
         if not model.drive.electric:
-            from ..errors import InputError
+            from ..util.errors import InputError
 
             raise InputError("controller.kind", "+current needs an electric drive: set drive.R, drive.L, drive.kb "
                                                 "and drive.km")

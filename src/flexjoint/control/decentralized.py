@@ -8,7 +8,7 @@ import numpy as np
 
 from pydantic import Field
 
-from ..fuzzy import FuzzyBasis
+from .fuzzy import FuzzyBasis
 from .adaptive_fuzzy import (
     AdaptiveFuzzyParams,
     FuzzyScaling,

@@ -23,7 +23,7 @@ and choosing q'''' = v gives the control
 which makes every joint's error obey e'''' + c_3 e''' + c_2 e'' + c_1 e' + c_0 e = 0, the
 polynomial with the chosen poles. a_1 and a_2 are the first and second time derivatives of the
 inverse dynamics with the highest derivative set to zero; they come exactly (to rounding) from
-Taylor-mode inverse dynamics, :mod:`flexjoint.jets`.
+Taylor-mode inverse dynamics, :mod:`flexjoint.model.jets`.
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..dynamics import mass_and_bias
-from ..errors import InputError
-from ..model import FlexibleArm
+from ..model.dynamics import mass_and_bias
+from ..util.errors import InputError
+from ..model.arm import FlexibleArm
 from pydantic import Field
 
 from .base import Measurement, RefSample
@@ -91,7 +91,7 @@ class ExactLinearization(ModelBasedLaw):
         object.__setattr__(self, "gains", poles_to_gains(self.poles))
 
     def __call__(self, t: float, y: Measurement, ref: RefSample, z: np.ndarray):
-        from ..jets import inverse_dynamics_jet
+        from ..model.jets import inverse_dynamics_jet
 
         if ref.d3q is None or ref.d4q is None:
             raise InputError("reference", "exact linearisation needs q_ref up to its 4th derivative")

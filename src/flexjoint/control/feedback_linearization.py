@@ -8,9 +8,9 @@ from typing import Callable
 import numpy as np
 from pydantic import Field
 
-from ..dynamics import mass_and_bias
-from ..errors import InputError
-from ..model import FlexibleArm
+from ..model.dynamics import mass_and_bias
+from ..util.errors import InputError
+from ..model.arm import FlexibleArm
 from .base import Measurement, RefSample
 from .law import CompiledPart, LawParams, ModelBasedLaw, PerJointPositive
 
@@ -34,7 +34,7 @@ class FeedbackLinearization(ModelBasedLaw):
         Diagonal gains K_p and K_d (the paper uses 200 and 5).
     terms : callable
         ``terms(rigid, q, dq) -> (D, C q' + G)``; the NumPy reference by default, or
-        :func:`flexjoint.kernels.mass_and_bias`.
+        :func:`flexjoint.model.kernels.mass_and_bias`.
     """
 
     model: FlexibleArm
@@ -78,6 +78,6 @@ def _terms(engine: str):
     """The dynamics terms of the NumPy object for an engine (compiled kernels or NumPy)."""
     if engine == "reference":
         return mass_and_bias
-    from ..kernels import mass_and_bias as fast
+    from ..model.kernels import mass_and_bias as fast
 
     return fast

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from ..util.errors import InputError
 
 
 def per_joint_gain(value, n: int, field: str, allow_zero: bool = False) -> np.ndarray:

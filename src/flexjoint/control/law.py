@@ -11,7 +11,7 @@ A controller part is a class with
   It returns the motor torque u (n,), or ``(u, dz)`` with a state.
 
 The engine traces ``law`` into the generated loops (general code, specialised code, SIMD lanes:
-:mod:`flexjoint.specialised`); the same function runs on NumPy arrays in the Python loop. The
+:mod:`flexjoint.engine.specialised`); the same function runs on NumPy arrays in the Python loop. The
 built-in laws also carry a separate, hand-written NumPy implementation (their ``__call__``),
 which the tests hold the compiled forms to.
 """
@@ -29,8 +29,8 @@ from typing import Annotated, Any, Callable, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..errors import InputError
-from ..model import FlexibleArm
+from ..util.errors import InputError
+from ..model.arm import FlexibleArm
 from .base import Composable, Measurement
 
 #: Marks a field given per joint (a number for every joint, or one per joint).
@@ -61,10 +61,10 @@ class CompiledPart:
 
 class NumpyModel:
     """The controller's model as a law sees it when run on numbers (the traced twin is
-    :class:`flexjoint.specialised.context.TracedModel`)."""
+    :class:`flexjoint.engine.specialised.context.TracedModel`)."""
 
     def __init__(self, model: FlexibleArm):
-        from ..kernels import mass_and_bias
+        from ..model.kernels import mass_and_bias
 
         self._arm = model
         self._terms = mass_and_bias
@@ -90,7 +90,7 @@ class NumpyModel:
         return np.linalg.solve(np.asarray(a, float), np.asarray(b, float))
 
     def inverse_dynamics_jet(self, qj, dqj, ddqj):
-        from ..jets import inverse_dynamics_jet
+        from ..model.jets import inverse_dynamics_jet
 
         return inverse_dynamics_jet(self._arm, np.asarray(qj, float), np.asarray(dqj, float), np.asarray(ddqj, float))
 

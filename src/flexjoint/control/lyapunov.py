@@ -6,7 +6,7 @@ import functools
 
 import numpy as np
 
-from ..errors import InputError
+from ..util.errors import InputError
 
 
 def error_dynamics_matrix(k1: float, k2: float) -> np.ndarray:

@@ -21,7 +21,7 @@ this trajectory needs:
     u_ff = (J / r) (r theta''_ref) + (B / r) (r theta'_ref) + r K (r theta_ref - q_ref).
 
 theta'_ref and theta''_ref need tau_r' and tau_r'' along the reference, i.e. q_ref up to its 4th
-derivative; they are exact (Taylor-mode inverse dynamics, :mod:`flexjoint.jets`). On an exact
+derivative; they are exact (Taylor-mode inverse dynamics, :mod:`flexjoint.model.jets`). On an exact
 model and with zero initial error, the tracking form tracks exactly.
 """
 
@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import Field
 
-from ..dynamics import gravity
-from ..errors import InputError
-from ..model import FlexibleArm
+from ..model.dynamics import gravity
+from ..util.errors import InputError
+from ..model.arm import FlexibleArm
 from .base import Measurement, RefSample
 from .gains import per_joint_gain
 from .law import CompiledPart, LawParams, ModelBasedLaw, PerJointNonNeg, PerJointPositive
@@ -47,7 +47,7 @@ class PDParams(LawParams):
 
 def _motor_reference(model: FlexibleArm, ref: RefSample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(r theta_ref, its rate, its acceleration) for link reference ``ref``, from eq. (4)."""
-    from ..jets import tau_derivatives
+    from ..model.jets import tau_derivatives
 
     if ref.d3q is None or ref.d4q is None:
         raise InputError("reference", "this controller needs q_ref up to its 4th derivative; the reference gives only 2")

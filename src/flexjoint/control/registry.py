@@ -20,7 +20,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, create_model
 
-from ..errors import InputError
+from ..util.errors import InputError
 from .law import USER_MODULE_PREFIX, Law
 
 GROUP = "flexjoint.controllers"

@@ -26,8 +26,8 @@ from typing import Callable
 import numpy as np
 from pydantic import Field
 
-from ..dynamics import mass_and_bias
-from ..model import FlexibleArm
+from ..model.dynamics import mass_and_bias
+from ..model.arm import FlexibleArm
 from .base import Measurement, RefSample
 from .feedback_linearization import FeedbackLinearization, FLParams, _terms
 from .gains import per_joint_gain

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from ..errors import InputError
+from ..util.errors import InputError
 from .law import Law, LawParams, PerJointPositive
 
 

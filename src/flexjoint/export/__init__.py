@@ -1,7 +1,7 @@
 """Carrying a scenario out of Python: its traced laws as C, and its arm as an FMU.
 
 The compiled loop traces every law (built-in or a user's) into straight-line statements
-(:mod:`flexjoint.specialised`); numba executes them. This package prints the same statements as
+(:mod:`flexjoint.engine.specialised`); numba executes them. This package prints the same statements as
 C99 (:mod:`.cprint`), so a law is still defined once:
 
 - :func:`c`: ``flexjoint_<name>.h/.c``, the controller with its reference, and
@@ -21,7 +21,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from ..errors import InputError
+from ..util.errors import InputError
 from .output import Export, c_name, prepare_out
 
 __all__ = ["Export", "c", "fmu", "c_name", "FORMATS"]
@@ -30,7 +30,7 @@ FORMATS = ("c", "fmu")
 
 
 def _scenario(scenario, overrides):
-    from ..scenario import Scenario, load_scenario
+    from ..scenario.schema import Scenario, load_scenario
 
     if isinstance(scenario, Scenario) and not overrides:
         return scenario
@@ -50,7 +50,7 @@ def lowered(scenario, overrides: dict | None = None, name: str | None = None):
 def c(scenario, out: str | Path, overrides: dict | None = None, name: str | None = None, force: bool = False,
       sources_only: bool = False) -> Export:
     """Write the C99 controller and plant of ``scenario`` (a name, a path or a
-    :class:`~flexjoint.scenario.Scenario`) into folder ``out``.
+    :class:`~flexjoint.scenario.schema.Scenario`) into folder ``out``.
 
     Parameters
     ----------
@@ -69,11 +69,11 @@ def c(scenario, out: str | Path, overrides: dict | None = None, name: str | None
         ``files``: ``flexjoint_<name>.h/.c`` (controller, reference) and
         ``flexjoint_<name>_plant.h/.c`` (plant).
     """
-    from ..atomic import write_text_atomic
+    from ..util.atomic import write_text_atomic
     from .source import controller_files, plant_files
 
     if not sources_only:
-        from .compiler import require
+        from ..util.compiler import require
 
         require("exporting C (it compiles the files as a check)")
     low = lowered(scenario, overrides, name)
@@ -83,7 +83,7 @@ def c(scenario, out: str | Path, overrides: dict | None = None, name: str | None
         write_text_atomic(out / fname, text)
         result.files.append(out / fname)
     if not sources_only:
-        from .compiler import check
+        from ..util.compiler import check
 
         check([f for f in result.files if f.suffix == ".c"], [out])
         result.compiled = True
@@ -100,7 +100,7 @@ def fmu(scenario, out: str | Path, kind: str = "closed-loop", overrides: dict | 
     if kind not in ("closed-loop", "plant"):
         raise InputError("--fmu-kind", f"must be closed-loop or plant, got {kind!r}")
     if not sources_only:
-        from .compiler import require
+        from ..util.compiler import require
 
         require("building an FMU's binary")
     low = lowered(scenario, overrides, name)

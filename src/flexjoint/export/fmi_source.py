@@ -8,7 +8,7 @@ state, then the controller's adaptive state), the inputs and the computed output
 
 from __future__ import annotations
 
-from .cprint import c_literal
+from ..engine.specialised.cprint import c_literal
 from .lower import Lowered
 
 

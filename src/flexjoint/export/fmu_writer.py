@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from ..errors import InputError
+from ..util.errors import InputError
 from .lower import Lowered
 from .source import controller_files, plant_files
 
@@ -190,7 +190,7 @@ def write_fmu(low: Lowered, out: Path, kind: str, sources_only: bool):
     if not sources_only:
         import tempfile
 
-        from .compiler import shared_library
+        from ..util.compiler import shared_library
 
         headers = fmi_headers()
         with tempfile.TemporaryDirectory() as tmp:

@@ -1,5 +1,5 @@
 """A scenario's closed loop as statements to print: the same plan and the same traced laws as
-the compiled loop (:func:`flexjoint.specialised.statements`), cut into the units the C files
+the compiled loop (:func:`flexjoint.engine.specialised.statements`), cut into the units the C files
 hold.
 
 - the controller: its law (state loads, measurement, parts, saturation; the reference read as
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
-from .cprint import PrintError, Statement, live, parse
+from ..util.errors import InputError
+from ..engine.specialised.cprint import PrintError, Statement, live, parse
 
 _PF = re.compile(r"^pf\[(\d+)\]$")
 
@@ -111,20 +111,20 @@ def field_names(layout, kinds: list[str], unit: str) -> dict[str, str]:
 
 
 def _prepare_sections(st: dict) -> dict:
-    from ..specialised.lanes import vector_exp
+    from ..engine.specialised.lanes import vector_exp
 
     # the compiled code uses the lanes' exp everywhere (a run equals its batch row): so does the C
     return {**st, **{k: vector_exp(st[k]) for k in ("state", "ctrl", "given", "plant", "ref_in")}}
 
 
 def lower(scenario, name: str) -> Lowered:
-    """Trace ``scenario`` (a loaded :class:`flexjoint.scenario.Scenario`) for printing as C
+    """Trace ``scenario`` (a loaded :class:`flexjoint.scenario.schema.Scenario`) for printing as C
     identifier ``name``."""
-    from .. import specialised
-    from ..api import prepare
-    from ..specialised import plan, statements, with_tau_max
-    from ..specialised.context import NotSpecialisable
-    from ..specialised.trace import TraceError
+    from ..engine import specialised
+    from ..scenario.api import prepare
+    from ..engine.specialised import plan, statements, with_tau_max
+    from ..engine.specialised.context import NotSpecialisable
+    from ..engine.specialised.trace import TraceError
     from .newton_euler import KernelCalls
 
     scenario, arm, controller, reference, kwargs = prepare(scenario)

@@ -1,8 +1,8 @@
 """The Newton-Euler dynamics of an n-joint arm as a generated C function.
 
-The general compiled code calls :func:`flexjoint.kernels.mass_bias_flat` (D(q) from the COM
+The general compiled code calls :func:`flexjoint.model.kernels.mass_bias_flat` (D(q) from the COM
 Jacobians, h = C q' + G by recursive Newton-Euler). Its Python body is traced here, as the laws
-are (:mod:`flexjoint.specialised.trace`), with the arm's packed parameters and the joint state
+are (:mod:`flexjoint.engine.specialised.trace`), with the arm's packed parameters and the joint state
 as traced inputs: the loops unroll for the arm's joint count and the statements are the
 kernel's own operations in its own order, printed as one C function by :mod:`.cprint`. So there
 is no second Newton-Euler in the repository to keep in step with the kernel.
@@ -19,9 +19,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..kernels import arm_block, mass_bias_flat, workspace_size
-from ..specialised.trace import Sym, Traced, TraceError, Tracer, atom, call, sqrt, traced_array, tracing
-from .cprint import CPrinter, live, parse
+from ..model.kernels import arm_block, mass_bias_flat, workspace_size
+from ..engine.specialised.trace import Sym, Traced, TraceError, Tracer, atom, call, sqrt, traced_array, tracing
+from ..engine.specialised.cprint import CPrinter, live, parse
 
 #: The name the statements use for the call (the C printer maps it to the generated function).
 CALL = "mass_bias"
@@ -66,7 +66,7 @@ def output_count(n: int) -> int:
 def c_function(name: str, n: int) -> list[str]:
     """``static void name(const double *arm, const double *q, const double *dq, double *D00,
     ..., double *h0, ...)``: D (upper triangle, row by row) and h of the arm ``arm`` (the layout
-    of :func:`flexjoint.kernels.pack_arm`) at q, q'."""
+    of :func:`flexjoint.model.kernels.pack_arm`) at q, q'."""
     lines, outputs = _traced(n)
     labels = [f"D{r}{c}" if n <= 10 else f"D{r}_{c}" for r in range(n) for c in range(r, n)] + [f"h{i}" for i in range(n)]
     body = [parse(line) for line in lines]
@@ -76,14 +76,14 @@ def c_function(name: str, n: int) -> list[str]:
                         "out": lambda k: f"*{labels[k]}"})
     head = (f"static void {name}(const double *arm, const double *q, const double *dq, "
             + ", ".join(f"double *{lab}" for lab in labels) + ")")
-    return [f"/* D(q) and h(q, q') = C(q, q') q' + G(q) of the {n}-joint arm packed in arm[] (flexjoint.kernels.pack_arm:",
+    return [f"/* D(q) and h(q, q') = C(q, q') q' + G(q) of the {n}-joint arm packed in arm[] (flexjoint.model.kernels.pack_arm:",
             " * S_i 16n, offsets n, masses n, COMs 3n, inertias 9n, gravity 3): the operations of",
-            " * flexjoint.kernels.mass_bias_flat, traced for this joint count. */",
+            " * flexjoint.model.kernels.mass_bias_flat, traced for this joint count. */",
             head, "{", *["    " + ln for ln in printer.statements(body)], "}"]
 
 
 class KernelCalls:
-    """Dynamics provider (:mod:`flexjoint.specialised.context`'s protocol): each dynamics call
+    """Dynamics provider (:mod:`flexjoint.engine.specialised.context`'s protocol): each dynamics call
     of a law is one call of the generated Newton-Euler function, remembered by its arguments."""
 
     closed_form = False

@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 
-from .cprint import CPrinter, PrintError, c_literal
+from ..engine.specialised.cprint import CPrinter, PrintError, c_literal
 from .lower import Lowered, Unit, field_names
 
 _VERSION = None
@@ -68,7 +68,7 @@ class _Fields:
 def _describe(block: str, shape: tuple, n: int) -> str:
     head, _, rest = block.partition(".")
     if rest == "arm":
-        return (f"the packed arm (flexjoint.kernels.pack_arm: S_i [0, {16 * n}), joint offsets [{16 * n}, {17 * n}), "
+        return (f"the packed arm (flexjoint.model.kernels.pack_arm: S_i [0, {16 * n}), joint offsets [{16 * n}, {17 * n}), "
                 f"masses [{17 * n}, {18 * n}), COMs [{18 * n}, {21 * n}), inertias [{21 * n}, {30 * n}), gravity "
                 f"[{30 * n}, {30 * n + 3}))")
     what = {"r": "gear ratio q = r theta", "J": "motor inertia, kg m^2", "B": "motor damping, N m s/rad",

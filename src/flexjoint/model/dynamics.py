@@ -1,0 +1,149 @@
+"""Pure rigid-body dynamics of a serial arm, eq. (1): D(q) q'' + C(q, q') q' + G(q) = tau.
+
+Every function takes the model first and never changes it. ``mass_matrix``, ``coriolis_matrix``
+and ``gravity`` come from the COM Jacobians (the Lagrangian form); ``inverse_dynamics`` is an
+independent recursive Newton-Euler pass, so the tests can check one against the other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kinematics import Kinematics, cross, jacobian_rates, kinematics
+from .arm import FlexibleArm, RigidArm
+
+
+def _rigid(model: RigidArm | FlexibleArm) -> RigidArm:
+    return model.rigid if isinstance(model, FlexibleArm) else model
+
+
+def _mass_matrix(arm: RigidArm, kin: Kinematics) -> np.ndarray:
+    n = arm.n
+    av = (np.sqrt(arm._mass)[:, None, None] * kin.jv).reshape(3 * n, n)
+    bw = (kin.rl.transpose(0, 2, 1) @ kin.jw).reshape(3 * n, n)
+    return av.T @ av + bw.T @ bw
+
+
+def _coriolis_matrix(arm: RigidArm, kin: Kinematics, dq: np.ndarray) -> np.ndarray:
+    n = arm.n
+    jv_dot, jw_dot, omega = jacobian_rates(arm, kin, dq)
+    sm = np.sqrt(arm._mass)[:, None, None]
+    cv = (sm * kin.jv).reshape(3 * n, n).T @ (sm * jv_dot).reshape(3 * n, n)
+    iw = kin.iw
+    # body term B(w) = (S(w) I - I S(w) - S(I w)) / 2, the Christoffel-consistent split of w x I w
+    iw_jw = (iw @ kin.jw).transpose(0, 2, 1)  # (link, joint, xyz)
+    i_w = np.einsum("iab,ib->ia", iw, omega)
+    spin = 0.5 * (cross(omega[:, None, :], iw_jw) - cross(i_w[:, None, :], kin.jw.transpose(0, 2, 1)))
+    spin = spin.transpose(0, 2, 1) - 0.5 * iw @ cross(omega[:, None, :], kin.jw.transpose(0, 2, 1)).transpose(0, 2, 1)
+    cw = kin.jw.reshape(3 * n, n).T @ (iw @ jw_dot + spin).reshape(3 * n, n)
+    return cv + cw
+
+
+def _gravity(arm: RigidArm, kin: Kinematics) -> np.ndarray:
+    return -np.einsum("icj,c,i->j", kin.jv, arm.gravity, arm._mass)
+
+
+def mass_matrix(model: RigidArm | FlexibleArm, q: np.ndarray) -> np.ndarray:
+    """Link inertia matrix D(q) of eq. (1), shape (n, n), symmetric positive definite.
+
+    Parameters
+    ----------
+    model : RigidArm or FlexibleArm
+        The arm (a flexible arm's ``.rigid`` part is used).
+    q : array_like, shape (n,)
+        Joint angles in rad.
+    """
+    arm = _rigid(model)
+    return _mass_matrix(arm, kinematics(arm, q))
+
+
+def coriolis_matrix(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Coriolis/centrifugal matrix C(q, q') of eq. (1), shape (n, n).
+
+    C = sum_i m_i Jv_i^T Jv_i' + Jw_i^T (I_i Jw_i' + B_i(w_i) Jw_i), with the body term
+    B(w) = (S(w) I - I S(w) - S(I w)) / 2. This is the Christoffel-symbol factorisation: D' - 2C
+    is skew-symmetric and C(q, x) y = C(q, y) x (Echeandia & Wensing 2021, the form Pinocchio's
+    ``computeCoriolisMatrix`` returns).
+    """
+    arm = _rigid(model)
+    return _coriolis_matrix(arm, kinematics(arm, q), np.asarray(dq, dtype=float))
+
+
+def gravity(model: RigidArm | FlexibleArm, q: np.ndarray) -> np.ndarray:
+    """Gravity torque G(q) of eq. (1), shape (n,), N m."""
+    arm = _rigid(model)
+    return _gravity(arm, kinematics(arm, q))
+
+
+def rigid_terms(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """D(q), C(q, q') and G(q) from one kinematics pass (what controllers and plants need)."""
+    arm = _rigid(model)
+    kin = kinematics(arm, q)
+    return _mass_matrix(arm, kin), _coriolis_matrix(arm, kin, np.asarray(dq, dtype=float)), _gravity(arm, kin)
+
+
+def _newton_euler(arm: RigidArm, kin: Kinematics, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """Recursive Newton-Euler in base-frame coordinates, the recursions written as cumulative
+    sums over links. Gravity enters as an upward base acceleration."""
+    n = arm.n
+    z, o, com = kin.z, kin.o[:n], kin.com
+    zero = np.zeros((1, 3))
+    z_dq = z * dq[:, None]
+    w = np.cumsum(z_dq, axis=0)  # angular velocity of link i
+    w_prev = np.vstack((zero, w[:-1]))
+    dw = np.cumsum(z * ddq[:, None] + cross(w_prev, z_dq), axis=0)
+    lever = o[1:] - o[:-1]  # o_i - o_{i-1}, both points on link i-1
+    step = cross(dw[:-1], lever) + cross(w[:-1], cross(w[:-1], lever))
+    a_o = np.cumsum(np.vstack((-arm.gravity[None, :], step)), axis=0)
+    rc = com - o
+    a_c = a_o + cross(dw, rc) + cross(w, cross(w, rc))
+    force = arm._mass[:, None] * a_c
+    torque = np.einsum("iab,ib->ia", kin.iw, dw) + cross(w, np.einsum("iab,ib->ia", kin.iw, w))
+    # forces and moments (about the base origin) of links i..n-1, then moved to o_i
+    f_out = np.cumsum(force[::-1], axis=0)[::-1]
+    m_out = np.cumsum((torque + cross(com, force))[::-1], axis=0)[::-1] - cross(o, f_out)
+    return np.einsum("ia,ia->i", z, m_out)
+
+
+def inverse_dynamics(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+    """Joint torques tau of eq. (1) for a given motion, by recursive Newton-Euler, shape (n,).
+
+    Independent of the Jacobian-based :func:`mass_matrix`, :func:`coriolis_matrix` and
+    :func:`gravity`, which the tests check it against.
+    """
+    arm = _rigid(model)
+    return _newton_euler(arm, kinematics(arm, q), np.asarray(dq, dtype=float), np.asarray(ddq, dtype=float))
+
+
+def mass_and_bias(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """D(q) and the bias h = C(q, q') q' + G(q) from one kinematics pass (what plants and
+    model-based controllers need in their inner loop)."""
+    arm = _rigid(model)
+    kin = kinematics(arm, q)
+    return _mass_matrix(arm, kin), _newton_euler(arm, kin, np.asarray(dq, dtype=float), np.zeros(arm.n))
+
+
+def forward_dynamics(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Joint accelerations q'' = D^-1 (tau - C q' - G), shape (n,)."""
+    mass, bias = mass_and_bias(model, q, dq)
+    return np.linalg.solve(mass, np.asarray(tau, dtype=float) - bias)
+
+
+def potential_energy(model: RigidArm | FlexibleArm, q: np.ndarray) -> float:
+    """Gravitational potential energy of the links, J (zero at the base-frame origin)."""
+    arm = _rigid(model)
+    kin = kinematics(arm, q)
+    return float(-arm._mass @ (kin.com @ arm.gravity))
+
+
+def kinetic_energy(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) -> float:
+    """Kinetic energy of the links, 0.5 q'^T D(q) q', J."""
+    dq = np.asarray(dq, dtype=float)
+    return float(0.5 * dq @ mass_matrix(model, q) @ dq)
+
+
+def end_effector(model: RigidArm | FlexibleArm, q: np.ndarray) -> np.ndarray:
+    """Position of the end-effector frame's origin (frame n: the last DH frame, or the last
+    link's frame times ``tip``) in the base frame, m."""
+    arm = _rigid(model)
+    return kinematics(arm, q).o[-1].copy()
