@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.scenario.batch import run_batch
 from flexjoint.engine.specialised.lanes import LANES
 

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.scenario.batch import run_batch
 
 PAIR = ("paper-sim1", "paper-sim1-electric")

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from flexjoint import identify, load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.studies.identification.data import Log, read_log
 
 EXCITATION = {  # flexjoint excite paper-sim1 --period 6 --harmonics 4 (tests/test_identify.py)

@@ -34,9 +34,9 @@ import time
 
 import numpy as np
 
-from flexjoint.scenario import build
+from flexjoint import build
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.model.dynamics import gravity
 from flexjoint.model.mjcf import to_mjcf
 from flexjoint.model.plant import rest_state

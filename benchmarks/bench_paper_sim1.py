@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.control.fuzzy import basis
 from flexjoint.model.presets import paper_arm
 

@@ -11,7 +11,7 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate  # noqa: E402
+from flexjoint import simulate  # noqa: E402
 from flexjoint.util.errors import InputError  # noqa: E402
 
 

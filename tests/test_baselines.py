@@ -137,7 +137,7 @@ def test_projection_removes_only_the_outward_part_on_the_boundary():
 
 def test_projection_bounds_the_weights_in_closed_loop():
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     sc = load_scenario("paper-sim1", {"controller.weight_bound": 0.05, "simulation.t_final": 2.0})
     res = simulate(sc)

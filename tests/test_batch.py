@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.scenario.batch import iter_batch, run_batch
 from flexjoint.studies.compare import conditions, controllers
 from flexjoint.results.metrics import summary

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate, specialised
+from flexjoint import simulate
+from flexjoint.engine import specialised
 from flexjoint.scenario.batch import run_batch
 from flexjoint.util.errors import InputError
 from flexjoint.engine.specialised import cmodule

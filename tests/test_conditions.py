@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from flexjoint.scenario import build
+from flexjoint import build
 from flexjoint import dynamics, load_scenario, presets
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.model.conditions import Disturbance, MeasurementNoise, saturate
 from flexjoint.util.errors import InputError
 from flexjoint.model.kinematics import frames

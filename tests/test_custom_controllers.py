@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 import flexjoint
 from flexjoint import load_scenario, presets
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.cli.main import main
 from flexjoint.util.errors import InputError
 

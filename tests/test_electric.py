@@ -92,7 +92,7 @@ def test_batch_lanes_match_single_runs():
     its single runs, voltage, current, supply energy and motor torque included, with and without
     inductance."""
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
     from flexjoint.scenario.batch import run_batch
 
     scenarios = [load_scenario("paper-sim1-electric", {"simulation.t_final": 0.2, "drive.R": r}) for r in (1.5, 1.6)]
@@ -110,7 +110,7 @@ def test_batch_lanes_match_single_runs():
 
 def test_step_bound_names_the_electrical_pole():
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     with pytest.raises(InputError, match=r"electrical pole R/L = 1\.6e\+04 /s"):
         simulate(load_scenario("paper-sim1-electric", {"drive.L": 1e-4, "simulation.t_final": 0.01}))
@@ -242,7 +242,7 @@ def test_electric_metrics_and_pbc_under_the_current_loop():
     """metrics.json of an electric run: peak voltage, current, and supply energy; the
     passivity-based baseline runs on the electric plant under the current loop."""
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     res = simulate(load_scenario("paper-sim1-electric", {"simulation.t_final": 0.5}))
     m = res.metrics

@@ -14,7 +14,8 @@ import pytest
 from click.testing import CliRunner
 
 from flexjoint import export, load_scenario
-from flexjoint.engine import simulate, specialised
+from flexjoint import simulate
+from flexjoint.engine import specialised
 from flexjoint.scenario.api import prepare
 from flexjoint.cli.main import main
 from flexjoint.util.errors import InputError

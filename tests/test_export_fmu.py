@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexjoint import export, load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.util.compiler import find
 
 fmpy = pytest.importorskip("fmpy", reason="FMPy is in the test extra")

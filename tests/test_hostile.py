@@ -64,7 +64,7 @@ def test_wrong_types_are_not_converted(overrides, field):
      "GiB, limit 4 GiB"),
 ])
 def test_runs_are_sized_before_they_start(overrides, field, text):
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     with pytest.raises(InputError) as info:
         simulate(load_scenario("paper-sim1", overrides))

@@ -155,7 +155,7 @@ def test_switching_the_kind_says_which_keys_it_keeps(capsys):
 
 
 def test_figures_name_the_scenario_and_what_was_varied(tmp_path):
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     res = simulate(load_scenario("paper-sim1", {"simulation.t_final": 0.05}), warn=False)
     for kind in ("errors", "torques", "weights"):

@@ -169,7 +169,7 @@ def test_fourier_and_friction_compiled_match_numpy_and_a_run_closes_the_loop(tmp
     give the NumPy loop's states (reference.Fourier.derivatives, plant.flexible_dynamics). Then
     (one compiled structure for both) a ``flexjoint run`` of it is valid DATA: identify its
     folder and get its drive back."""
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     short = {**FOURIER_FRICTION, "simulation.t_final": 0.25}
     fast = simulate(load_scenario("paper-sim1", {**short, "simulation.engine": "fast"}))
@@ -252,7 +252,7 @@ def test_paper_arm_drive_within_intervals_and_tolerances(paper, tmp_path):
     assert np.all(v.rms["tau"] < 1.5 * PAPER_NOISE)  # the torque residual is the sensor's noise
     assert np.all(v.rms["q"] < 0.01)
     # the outputs: a runnable scenario with the identified drive, the report and its figure
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
     from flexjoint.studies.identification.report import write_identification
 
     paths = write_identification(result, tmp_path / "id")

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.cli.main import main
 
 from helpers import assert_same_runaway

@@ -6,7 +6,7 @@ V' = -v1' K1 v1 - v2' K2 v2 (Appendix B, eq. B.9, with gains K1, K2)."""
 import numpy as np
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 from flexjoint.model.dynamics import coriolis_matrix, mass_and_bias, mass_matrix
 from flexjoint.model.presets import paper_rigid_arm
 

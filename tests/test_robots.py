@@ -304,7 +304,7 @@ def test_joint_model_validates_its_fields():
 
 def test_robot_scenarios_build_and_run():
     """panda-elastic (7 joints) and ur5-elastic (6) build from their URDF files and run."""
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
     from flexjoint.scenario.schema import load_scenario
 
     for name, n in (("panda-elastic", 7), ("ur5-elastic", 6)):

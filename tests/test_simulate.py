@@ -133,7 +133,7 @@ def code(request, monkeypatch):
 
 def _engines(overrides, scenario: str = "paper-sim1"):
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     fast = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "fast"}))
     ref = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "reference"}))

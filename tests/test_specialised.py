@@ -14,7 +14,9 @@ import pinocchio as pin
 import pytest
 from pinocchio_oracle import to_pinocchio
 
-from flexjoint.engine import run as engine, simulate, specialised
+from flexjoint import simulate
+
+from flexjoint.engine import run as engine, specialised
 from flexjoint import load_scenario, presets
 from flexjoint.model.closed_form import closed_form, pattern
 from flexjoint.model.kernels import pack_arm

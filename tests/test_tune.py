@@ -18,7 +18,7 @@ from click.testing import CliRunner
 pytest.importorskip("optuna")
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate  # noqa: E402
+from flexjoint import simulate  # noqa: E402
 from flexjoint.cli.main import main  # noqa: E402
 from flexjoint.util.errors import InputError  # noqa: E402
 from flexjoint.studies.tune import tune  # noqa: E402

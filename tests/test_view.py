@@ -234,7 +234,7 @@ def test_result_view_shows_inline_in_jupyter(tmp_path):
     from IPython.core.interactiveshell import InteractiveShell
 
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     result = simulate(load_scenario("paper-sim1", {"simulation.t_final": 0.2}))
     page = result.view(tmp_path / "r.html", fps=20)

@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate  # noqa: E402
+from flexjoint import simulate  # noqa: E402
 from flexjoint.results.plots import plot_currents, plot_errors, plot_voltages  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "figures"

@@ -66,7 +66,7 @@ def main() -> None:
     flexjoint("identify", str(work / "log.csv"), "--scenario", "paper-sim1", "--out", str(HERE / "result"))
 
     from flexjoint import load_scenario
-    from flexjoint.engine import simulate
+    from flexjoint import simulate
 
     identified = load_scenario(HERE / "result" / "identified.toml").drive
     rows = {}

@@ -17,7 +17,7 @@ import argparse
 import time
 
 from flexjoint import load_scenario
-from flexjoint.engine import simulate
+from flexjoint import simulate
 
 
 def per_step(name: str, t_final: float, repeat: int, **sets) -> float:
