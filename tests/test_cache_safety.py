@@ -406,7 +406,7 @@ FLEX_WORKER = BARRIER_PY + r'''
 import json
 import numpy as np
 barrier, first = sys.argv[1], sys.argv[2]
-from flexjoint import dynamics, kernels, presets  # kernels only: nothing from fused.py runs
+from flexjoint.model import dynamics, kernels, presets  # kernels only: nothing from fused.py runs
 
 arms = {"paper": presets.paper_arm(), "planar": presets.planar_two_link(),
         "puma": presets.puma560_three_links(), "random4": presets.random_arm(4, seed=11)}
@@ -655,8 +655,8 @@ FUSED_PROBE = '''
 
 import numba as _probe_numba
 
-from .jets import _cache_probe_shift
-from .kernels import _cache_probe_scale
+from ..model.jets import _cache_probe_shift
+from ..model.kernels import _cache_probe_scale
 
 
 @_probe_numba.njit(cache=True)
@@ -688,7 +688,7 @@ def _edit_copy(path: Path, old: str, new: str):
 
 def test_flexjoint_edit_in_callee_module_recompiles_caller(tmp_path):
     copy = _package_copy(tmp_path)
-    for name, probe in (("kernels.py", KERNELS_PROBE), ("jets.py", JETS_PROBE), ("fused.py", FUSED_PROBE)):
+    for name, probe in (("model/kernels.py", KERNELS_PROBE), ("model/jets.py", JETS_PROBE), ("engine/fused.py", FUSED_PROBE)):
         with open(copy / name, "a") as f:
             f.write(probe)
     worker = _write(tmp_path / "probe_worker.py", PROBE_WORKER)
@@ -696,15 +696,15 @@ def test_flexjoint_edit_in_callee_module_recompiles_caller(tmp_path):
 
     def run():
         rep = _run(worker, [], env)
-        assert Path(rep["file"]).resolve() == (copy / "fused.py").resolve(), "imported the wrong flexjoint"
+        assert Path(rep["file"]).resolve() == (copy / "engine" / "fused.py").resolve(), "imported the wrong flexjoint"
         assert rep["locator"] == "FlexjointCacheLocator"
         return rep["value"], (rep["hits"], rep["misses"])
 
     assert run() == (2 * 3 + 100, (0, 1))  # compiled and saved
     assert run() == (2 * 3 + 100, (1, 0)), "the caller was not served from the cache"
-    _edit_copy(copy / "kernels.py", "return x * 3", "return x * 5")  # a callee file, not fused.py
+    _edit_copy(copy / "model" / "kernels.py", "return x * 3", "return x * 5")  # a callee file, not fused.py
     assert run() == (2 * 5 + 100, (0, 1)), "stale caller after editing kernels.py"
-    _edit_copy(copy / "jets.py", "return x + 100", "return x + 200")
+    _edit_copy(copy / "model" / "jets.py", "return x + 100", "return x + 200")
     assert run() == (2 * 5 + 200, (0, 1)), "stale caller after editing jets.py"
 
 
@@ -769,7 +769,7 @@ def save_data(self, name, data):
 
 caching.Cache.save_overload = save_overload
 cls._load_index, cls._save_index, cls._save_data = load_index, save_index, save_data
-from flexjoint import kernels
+from flexjoint.model import kernels
 touch("ready-0-" + role)
 wait("go-0")
 x = 1 if role == "A" else 0.75  # A compiles (int64,), B (float64,)
@@ -779,7 +779,7 @@ print(json.dumps({"value": kernels.arm_block(x), "expected": kernels.arm_block.p
 
 FLEX_SIG_LOADER = r'''
 import json
-from flexjoint import kernels
+from flexjoint.model import kernels
 f = kernels.arm_block
 values = {repr(x): [f(x), f.py_func(x)] for x in (1, 0.75)}
 print(json.dumps({"values": values, "hits": sum(f.stats.cache_hits.values()),
@@ -820,7 +820,7 @@ with warnings.catch_warnings(record=True) as caught:
     import flexjoint
     for info in pkgutil.walk_packages(flexjoint.__path__, "flexjoint."):
         importlib.import_module(info.name)
-from flexjoint import _numba_cache
+from flexjoint.util import numba_cache as _numba_cache
 from numba.core.dispatcher import Dispatcher
 
 def describe(disp):
@@ -852,10 +852,10 @@ new_module = os.path.join(copy, "control", "new_module.py")
 with open(new_module, "w") as f:
     f.write("X = 1\n")
 unreachable_new_changes_stamp = _numba_cache.source_stamp(copy) != base
-kernels_py = os.path.join(copy, "kernels.py")
+kernels_py = os.path.join(copy, "model", "kernels.py")
 kernels_text = open(kernels_py).read()
 with open(kernels_py, "w") as f:
-    f.write(kernels_text + "\nfrom .control.new_module import X as _X\n")
+    f.write(kernels_text + "\nfrom ..control.new_module import X as _X\n")
 reached = _numba_cache.source_stamp(copy)
 with open(new_module, "w") as f:
     f.write("X = 2\n")
@@ -866,7 +866,7 @@ with open(kernels_py, "w") as f:
 os.remove(new_module)
 # edits of modules no compiled code reaches leave the stamp alone
 outside = {}
-for rel in ("cli.py", "report.py", os.path.join("sweep", "runner.py")):
+for rel in (os.path.join("cli", "main.py"), os.path.join("studies", "reproduce.py"), os.path.join("studies", "sweep", "runner.py")):
     path = os.path.join(copy, rel)
     text = open(path).read()
     with open(path, "w") as f:
@@ -927,8 +927,10 @@ def test_flexjoint_stamp_covers_every_compiled_module(tmp_path):
     stamped = {os.path.realpath(p) for p in rep["sources"]}
     assert stamped <= set(every_py)
     rel = {os.path.relpath(p, package) for p in stamped}
-    assert {"kernels.py", "jets.py", "fused.py", "model.py", "__init__.py", "_numba_cache.py"} <= rel, rel
-    assert not rel & {"cli.py", "report.py", os.path.join("sweep", "runner.py")}, rel
+    assert {os.path.join("model", "kernels.py"), os.path.join("model", "jets.py"), os.path.join("engine", "fused.py"),
+            os.path.join("model", "arm.py"), "__init__.py", os.path.join("util", "numba_cache.py")} <= rel, rel
+    assert not rel & {os.path.join("cli", "main.py"), os.path.join("studies", "reproduce.py"),
+                      os.path.join("studies", "sweep", "runner.py")}, rel
     closure = set()
     todo = [p for p in stamped if os.path.basename(p) in ("kernels.py", "jets.py", "fused.py")]
     while todo:
@@ -958,7 +960,8 @@ def test_flexjoint_stamp_covers_every_compiled_module(tmp_path):
     assert rep["unstamped"] == [], f"edits not seen by the stamp: {rep['unstamped']}"
     assert rep["edited"] == len(stamped)
     assert not rep["unreachable_new_changes_stamp"]
-    assert rep["outside"] == {"cli.py": False, "report.py": False, os.path.join("sweep", "runner.py"): False}
+    assert rep["outside"] == {os.path.join("cli", "main.py"): False, os.path.join("studies", "reproduce.py"): False,
+                              os.path.join("studies", "sweep", "runner.py"): False}
 
 
 # If numba's internals are not as flexjoint.util.numba_cache expects, importing flexjoint warns once
@@ -975,7 +978,7 @@ elif mode == "no_cache_path":  # a cache without the attributes the lock needs
     caching.Cache.cache_path = property(lambda self: None)
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    from flexjoint import kernels
+    from flexjoint.model import kernels
     value = kernels.arm_block(0.75)
 from flexjoint.util.numba_cache import CacheSafetyWarning
 cache = kernels.arm_block._cache

@@ -156,7 +156,7 @@ _NAMES = """
 import sys
 from flexjoint import load_scenario
 from flexjoint.scenario.api import prepare
-from flexjoint import specialised
+from flexjoint.engine import specialised
 names = []
 for path, overrides in [(sys.argv[1], {}), ("paper-sim1", {}), ("paper-sim2", {}), ("paper-sim1-electric", {}),
                         ("paper-sim1", {"disturbance.kind": "sine", "disturbance.amplitude": 1.0,
