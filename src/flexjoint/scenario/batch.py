@@ -2,7 +2,7 @@
 
 :func:`run_batch` takes scenarios (any iterable, consumed in chunks so memory stays bounded),
 runs those with a compiled form in parallel threads of the compiled loop
-(:func:`flexjoint.engine.fused.run_batch`, one structure per group), and the rest one by one through
+(:func:`flexjoint.engine.run.run_batch`, one structure per group), and the rest one by one through
 :func:`flexjoint.simulate`. Each run gives the row :func:`flexjoint.results.metrics.summary` would give
 for its full simulation, accumulated during the run instead of from stored time series.
 """
