@@ -115,12 +115,26 @@ def inverse_dynamics(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarra
     return _newton_euler(arm, kinematics(arm, q), np.asarray(dq, dtype=float), np.asarray(ddq, dtype=float))
 
 
+#: The last call of :func:`mass_and_bias`: (arm, q bytes, q' bytes, D, h). A model-based
+#: controller and the plant ask for the same state at every stage of a noise-free run.
+_last_mass_and_bias: tuple | None = None
+
+
 def mass_and_bias(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """D(q) and the bias h = C(q, q') q' + G(q) from one kinematics pass (what plants and
-    model-based controllers need in their inner loop)."""
+    model-based controllers need in their inner loop). Fresh arrays on every call."""
+    global _last_mass_and_bias
     arm = _rigid(model)
+    q = np.asarray(q, dtype=float)
+    dq = np.asarray(dq, dtype=float)
+    key = (q.tobytes(), dq.tobytes())
+    last = _last_mass_and_bias
+    if last is not None and last[0] is arm and last[1:3] == key:
+        return last[3].copy(), last[4].copy()
     kin = kinematics(arm, q)
-    return _mass_matrix(arm, kin), _newton_euler(arm, kin, np.asarray(dq, dtype=float), np.zeros(arm.n))
+    mass, bias = _mass_matrix(arm, kin), _newton_euler(arm, kin, dq, np.zeros(arm.n))
+    _last_mass_and_bias = (arm, *key, mass, bias)
+    return mass.copy(), bias.copy()
 
 
 def forward_dynamics(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
