@@ -89,6 +89,37 @@ def test_general_c_code_matches_numba_and_runs_batches_in_lanes(monkeypatch):
     np.testing.assert_array_equal(one[0], accs[1])  # a row does not depend on the batch it is in
 
 
+@pytest.mark.parametrize("specialise", ["auto", "never"])
+@pytest.mark.parametrize("hold", ["linear", "zoh"])
+def test_c_playback_gives_numbas_bits(monkeypatch, hold, specialise):
+    """The open-loop playback of identification (the plant alone under a logged input): C and
+    numba, closed-form and general code, agree to the bit, rows run on several threads, and a
+    row that runs away stops with its status."""
+    from flexjoint.model.arm import Drive, FlexibleArm
+    from flexjoint.studies.identification.playback import Playback
+
+    monkeypatch.setenv("FLEXJOINT_SPECIALISE", specialise)
+    rigid = load_scenario("paper-sim1")._built[0].rigid
+    arm = FlexibleArm(rigid, Drive(r=0.04, n=3, J=2e-4, B=1e-3, K=1.5e4))
+    rng = np.random.default_rng(3)
+    tau = 0.5 * np.cumsum(rng.normal(size=(400, 3)), axis=0) / 20.0
+    drives = [{"K": np.full(3, k), "B": np.full(3, b)} for k, b in ((1.2e4, 1e-3), (1.6e4, 2e-3), (1.9e4, 5e-4))]
+    drives.append({"K": np.full(3, 1.5e4), "B": np.full(3, -50.0)})  # negative damping: runs away
+    s0s = np.zeros((4, 12))
+    s0s[:, :3], s0s[:, 6:9] = 0.1, 0.1 / 0.04  # at rest on the springs: theta = q / r
+    starts = np.array([0, 10, 20, 5])
+    out = {}
+    for back in ("c", "numba"):
+        monkeypatch.setenv("FLEXJOINT_BACKEND", back)
+        play = Playback(arm, 1e-3, hold)
+        out[back] = play.run(drives, s0s, starts, 300, tau, 2, 1e3)
+    np.testing.assert_array_equal(out["c"][0], out["numba"][0])
+    np.testing.assert_array_equal(out["c"][1], out["numba"][1])
+    done = out["c"][1]
+    assert list(done[:3]) == [300] * 3 and done[3] < 300
+    assert np.isfinite(out["c"][0][:3]).all()
+
+
 def test_library_is_named_by_its_text_alone(tmp_path, monkeypatch):
     """Parameter values are data (one library); an edited law is another text, another library;
     an unchanged text is never rebuilt, whatever else changed."""

@@ -44,18 +44,6 @@ def _call(p: Plan, pf: np.ndarray, run):
             specialised.discard(key)
 
 
-def _numba_code(p: Plan, pf: np.ndarray):
-    """(module, variant) of plan ``p`` on the numba backend, for the open-loop playback (its
-    template has no C form): specialised code where :func:`specialised.variant` says, else general
-    code."""
-    key = specialised.structure(p, "specialised", pf)
-    choice = specialised.variant(p, pf, key)
-    module = specialised.module_for(p, choice, pf, key if choice == "specialised" else None)
-    if module is None and choice != "general":
-        choice, module = "general", specialised.module_for(p, "general", pf)
-    return module, choice
-
-
 def run_single(p: Plan, s0, dt, steps, every, hold, max_state, noise, tau_max):
     """Run plan ``p`` once; returns (t, s, tau, q_ref, dq_ref, last step, status code, peak,
     "specialised" or "general"), or None if no code could be generated (an unwritable cache)."""
@@ -128,13 +116,17 @@ def run_playback(p: Plan, pfs: np.ndarray, s0s, starts, dt: float, sub: int, sam
     starts = np.ascontiguousarray(starts, dtype=np.int64)
     if starts.size and (starts.min() < 0 or starts.max() + samples > len(u_table)):
         raise ValueError(f"rows run past the input table ({len(u_table)} samples)")
-    module, choice = _numba_code(p, pfs[0])
-    if module is None:
-        raise RuntimeError("no compiled code could be generated (see the warning above)")
     cols = np.ascontiguousarray(cols, dtype=np.int64)
+    u_table = np.ascontiguousarray(u_table, dtype=float)
     out = np.full((s0s.shape[0], samples, cols.size), np.nan)
     ends = np.zeros((s0s.shape[0], 2), dtype=np.int64)
-    run = specialised.compiled(module, "_playback", "the open-loop playback")
-    run(s0s, starts, float(dt), int(sub), int(samples),
-        np.ascontiguousarray(u_table, dtype=float), bool(linear), float(max_state), module.extend(pfs), cols, out, ends)
-    return out, ends, choice
+
+    def run(module, choice):
+        playback = specialised.compiled(module, "_playback", "the open-loop playback")
+        playback(s0s, starts, float(dt), int(sub), int(samples), u_table, bool(linear), float(max_state),
+                 module.extend(pfs), cols, out, ends)
+
+    done = _call(p, pfs[0], run)
+    if done is None:
+        raise RuntimeError("no compiled code could be generated (see the warning above)")
+    return out, ends, done[2]

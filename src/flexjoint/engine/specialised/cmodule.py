@@ -43,6 +43,8 @@ _SIGNATURES = {
     "fj_rhs_call": (None, [_D, _P, _P, _I, _P, _I, _P, _P, _P, _P]),
     "fj_lanes_scratch": (_I, []),
     "fj_batch_lanes": (None, [_I, _I, _I, _P, _D, _I, _I, _I, _D, _P, _P, _P, _P]),
+    "fj_playback_scratch": (_I, []),
+    "fj_playback": (None, [_I, _I, _P, _P, _D, _I, _I, _P, _I, _D, _P, _P, _I, _P, _P, _P]),
 }
 #: Seconds per thousand lines of C, for the compile notice until this machine has measured its own.
 _RATE = 0.6
@@ -211,6 +213,36 @@ class CModule:
                     int(arrays[1].shape[0]), _ptr(arrays[2]), int(bool(keep)), *map(_ptr, outs), _ptr(scratch),
                     _ptr(result))
         return int(result[0]), int(result[1]), int(result[2]), float(result[3])
+
+    def _playback(self, s0s, starts, dt, sub, samples, u_table, linear, max_state, pfs, cols, out, ends):
+        """:func:`flexjoint.engine.fused._playback` in C: the rows cut into one range per thread."""
+        import numba
+
+        lib = self._lib("_loop")
+        s0s, pfs, u_table = (np.ascontiguousarray(a, dtype=float) for a in (s0s, pfs, u_table))
+        starts, cols = (np.ascontiguousarray(a, dtype=np.int64) for a in (starts, cols))
+        if not (out.flags.c_contiguous and out.dtype == np.float64 and ends.flags.c_contiguous
+                and ends.dtype == np.int64):
+            raise ValueError("the playback writes C-contiguous float64 states and int64 ends")
+        count = s0s.shape[0]
+        threads = max(1, min(numba.get_num_threads(), count))
+        size = lib.fj_playback_scratch()
+        args = (_ptr(s0s), _ptr(starts), float(dt), int(sub), int(samples), _ptr(u_table), int(bool(linear)),
+                float(max_state), _ptr(pfs), _ptr(cols), int(cols.size), _ptr(out), _ptr(ends))
+        bounds = np.linspace(0, count, threads + 1).astype(np.int64)
+
+        def work(k: int) -> None:
+            scratch = np.empty(size)
+            lib.fj_playback(int(bounds[k]), int(bounds[k + 1]), *args, _ptr(scratch))
+
+        if threads == 1:
+            work(0)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(threads) as pool:
+            for f in [pool.submit(work, k) for k in range(threads)]:
+                f.result()
 
     def _batch_lanes(self, s0s, dt, steps, every, hold, max_state, pfs, accs, ends):
         """Runs b = 0 .. B-1 of the structure, LANES at a time, the groups over threads."""

@@ -1,7 +1,7 @@
 """The engine around the traced statements, in C: the RK4 loop, the output recorder and the lane
 driver of the compiled code (:mod:`.csource` prints a structure's statements around them).
 
-They are :func:`flexjoint.engine.fused._loop`, :func:`flexjoint.engine.fused._record`, and the lane RK4 loop and
+They are :func:`flexjoint.engine.fused._loop`, :func:`flexjoint.engine.fused._record`, :func:`flexjoint.engine.fused._playback`, and the lane RK4 loop and
 batch driver of :mod:`.lanes`, written in C with the same operations in the same order (the numba
 forms serve where no C compiler is present; tests/test_ccode.py holds the two to each other, to
 the bit). The laws are not here: each is defined once and traced (docs/architecture.md).
@@ -14,7 +14,7 @@ recorder's offsets ``ACC_*`` (:mod:`flexjoint.engine.fused`); and the functions 
 ``UO``, ``GSIZE`` (lane unit).
 """
 
-#: The scalar unit's engine: fj_record and the exported fj_loop.
+#: The scalar unit's engine: fj_record and the exported fj_loop and fj_playback.
 SCALAR = r"""
 static void fj_record(int64_t k, double t, const double *s, const double *u, int64_t keep, const double *pf,
                       double *w, double *ts, double *ss, double *us, double *qr, double *dqr, double *acc)
@@ -137,6 +137,66 @@ void fj_loop(const double *s0, double dt, int64_t steps, int64_t every, int64_t 
     result[1] = (double)k;
     result[2] = (double)status;
     result[3] = peak;
+}
+
+/* Scratch doubles fj_playback needs (one row at a time). */
+int64_t fj_playback_scratch(void) { return WSIZE + M + 9 * M + 4 * N; }
+
+/* flexjoint.engine.fused._playback for rows b0 .. b1 - 1: the plant alone under the inputs
+   u_table (one row per sample, sub RK4 steps of dt between two samples, linear in time or held);
+   out[b, k, c] = s[cols[c]] at every sample, ends[b] = (samples written, status code). */
+void fj_playback(int64_t b0, int64_t b1, const double *s0s, const int64_t *starts, double dt, int64_t sub,
+                 int64_t samples, const double *u_table, int64_t linear, double max_state, const double *pfs,
+                 const int64_t *cols, int64_t ncols, double *out, int64_t *ends, double *scratch)
+{
+    const int64_t n = N, nx = NX;
+    double *w = scratch, *s = w + WSIZE, *rk = s + M, *noise = rk + 9 * M;
+    double *k1 = rk, *k2 = rk + M, *k3 = rk + 2 * M, *k4 = rk + 3 * M, *tmp = rk + 4 * M;
+    double *u_given = rk + 5 * M, *u_out = rk + 6 * M;
+    for (int64_t b = b0; b < b1; b++) {
+        for (int64_t i = 0; i < WSIZE; i++) w[i] = 0.0;
+        for (int64_t i = 0; i < M; i++) s[i] = s0s[b * M + i];
+        for (int64_t i = 0; i < 9 * M + 4 * N; i++) rk[i] = 0.0;
+        const double *pf = pfs + b * EXTENDED;
+        int64_t status = 0, written = 0;
+        for (int64_t k = 0; k < samples; k++) {
+            for (int64_t c = 0; c < ncols; c++) out[(b * samples + k) * ncols + c] = s[cols[c]];
+            written = k + 1;
+            if (k == samples - 1) break;
+            const int64_t row = starts[b] + k;
+            for (int64_t j = 0; j < sub; j++) {
+                const double t = (double)(row * sub + j) * dt;
+                for (int stage = 0; stage < 4; stage++) {
+                    const double frac = ((double)j + (stage == 0 ? 0.0 : (stage < 3 ? 0.5 : 1.0))) / (double)sub;
+                    for (int64_t i = 0; i < n; i++) {
+                        u_given[i] = u_table[row * n + i];
+                        if (linear) u_given[i] += frac * (u_table[(row + 1) * n + i] - u_table[row * n + i]);
+                    }
+                    if (stage == 0) {
+                        fj_rhs(t, s, u_given, 1, noise, 0, pf, w, u_out, k1);
+                    } else {
+                        const double *kin = stage == 1 ? k1 : (stage == 2 ? k2 : k3);
+                        double *kout = stage == 1 ? k2 : (stage == 2 ? k3 : k4);
+                        const double h = stage < 3 ? 0.5 * dt : dt;
+                        for (int64_t i = 0; i < nx; i++) tmp[i] = s[i] + h * kin[i];
+                        fj_rhs(t + h, tmp, u_given, 1, noise, 0, pf, w, u_out, kout);
+                    }
+                }
+                double top = 0.0;
+                for (int64_t i = 0; i < nx; i++) {
+                    const double v = s[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                    s[i] = v;
+                    if (!isfinite(v)) status = 1;
+                    else if (fabs(v) > top) top = fabs(v);
+                }
+                if (status == 0 && top > max_state) status = 2;
+                if (status) break;
+            }
+            if (status) break;
+        }
+        ends[2 * b] = written;
+        ends[2 * b + 1] = status;
+    }
 }
 """
 
