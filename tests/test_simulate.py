@@ -131,13 +131,19 @@ def code(request, monkeypatch):
     return request.param
 
 
-def _engines(overrides, scenario: str = "paper-sim1"):
+def _each_code(monkeypatch, overrides, scenario: str = "paper-sim1"):
+    """The NumPy reference run once, and the fast engine's run with its general loop and with
+    specialised code (flexjoint.engine.specialised) wherever the structure has it:
+    (reference, {code: fast run})."""
     from flexjoint import load_scenario
     from flexjoint import simulate
 
-    fast = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "fast"}))
+    fasts = {}
+    for code in ("general", "specialised"):
+        monkeypatch.setenv("FLEXJOINT_SPECIALISE", "always" if code == "specialised" else "never")
+        fasts[code] = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "fast"}))
     ref = simulate(load_scenario(scenario, {**overrides, "simulation.engine": "reference"}))
-    return fast, ref
+    return ref, fasts
 
 
 def _named_controllers():
@@ -147,7 +153,7 @@ def _named_controllers():
 
 
 @pytest.mark.parametrize("name", list(_named_controllers()))
-def test_compiled_loop_matches_the_numpy_reference(name, code):
+def test_compiled_loop_matches_the_numpy_reference(name, monkeypatch):
     """Every named controller runs in the compiled loop (general and specialised code) and gives
     the NumPy reference's states within 1e-9 (relative) over 1 s of paper-sim1 (an electric-only
     law: of paper-sim1-electric)."""
@@ -158,16 +164,19 @@ def test_compiled_loop_matches_the_numpy_reference(name, code):
 
     horizon = 0.05 if name.startswith("dafc") else 1.0
     scenario = "paper-sim1-electric" if controllers()[name].get("drive") == "electric" else "paper-sim1"
-    fast, ref = _engines({"simulation.t_final": horizon, "controller": _named_controllers()[name]}, scenario)
-    assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
-    assert fast.meta["code"] == ("general" if name in GENERAL_ONLY else code)
-    assert fast.status == ref.status
-    scale = np.abs(ref.x).max()
-    assert np.abs(fast.x - ref.x).max() < 1e-9 * scale
-    np.testing.assert_allclose(fast.tau, ref.tau, rtol=1e-9, atol=1e-9 * np.abs(ref.tau).max())
-    if ref.z.size:
-        np.testing.assert_allclose(fast.z, ref.z, rtol=0, atol=1e-9 * max(1.0, np.abs(ref.z).max()))
-    np.testing.assert_allclose(fast.q_ref, ref.q_ref, rtol=1e-13, atol=1e-15)  # Horner vs power sums
+    ref, fasts = _each_code(monkeypatch, {"simulation.t_final": horizon, "controller": _named_controllers()[name]},
+                            scenario)
+    assert ref.meta["loop"] == "python"
+    for code, fast in fasts.items():
+        assert fast.meta["loop"] == "compiled", code
+        assert fast.meta["code"] == ("general" if name in GENERAL_ONLY else code)
+        assert fast.status == ref.status, code
+        scale = np.abs(ref.x).max()
+        assert np.abs(fast.x - ref.x).max() < 1e-9 * scale, code
+        np.testing.assert_allclose(fast.tau, ref.tau, rtol=1e-9, atol=1e-9 * np.abs(ref.tau).max(), err_msg=code)
+        if ref.z.size:
+            np.testing.assert_allclose(fast.z, ref.z, rtol=0, atol=1e-9 * max(1.0, np.abs(ref.z).max()), err_msg=code)
+        np.testing.assert_allclose(fast.q_ref, ref.q_ref, rtol=1e-13, atol=1e-15, err_msg=code)  # Horner vs power sums
 
 
 @pytest.mark.parametrize("overrides", [
@@ -178,19 +187,21 @@ def test_compiled_loop_matches_the_numpy_reference(name, code):
     {"reference.kind": "sine", "reference.amplitude": 0.3, "reference.frequency": 0.5, "controller.kind": "fl"},
     {"reference.kind": "septic", "controller.sigma_mod": 0.5, "controller.weight_bound": 0.05},
 ], ids=["step", "sine-dist", "noise-sat", "zoh-noise-mismatch-payload", "sine-ref", "septic-robust"])
-def test_compiled_loop_matches_under_conditions(overrides, code):
-    fast, ref = _engines({"simulation.t_final": 0.25, **overrides})
-    assert fast.meta["loop"] == "compiled" and fast.meta["code"] == code
-    assert fast.status == ref.status
-    assert np.abs(fast.x - ref.x).max() < 1e-9 * np.abs(ref.x).max()
+def test_compiled_loop_matches_under_conditions(overrides, monkeypatch):
+    ref, fasts = _each_code(monkeypatch, {"simulation.t_final": 0.25, **overrides})
+    for code, fast in fasts.items():
+        assert fast.meta["loop"] == "compiled" and fast.meta["code"] == code
+        assert fast.status == ref.status, code
+        assert np.abs(fast.x - ref.x).max() < 1e-9 * np.abs(ref.x).max(), code
 
 
-def test_compiled_loop_keeps_a_diverging_run(code):
-    fast, ref = _engines({"simulation.t_final": 0.5, "controller": _named_controllers()["dafc-comp"]})
-    assert fast.meta["code"] == code
-    # the step at which a runaway crosses max_state is the CPU's rounding, not the code's
-    assert_same_runaway(fast, ref, window=(0.125, 0.145), agree_until=0.07)
-    assert fast.metrics["t_final"] == fast.t[-1]  # a diverged run keeps what it computed
+def test_compiled_loop_keeps_a_diverging_run(monkeypatch):
+    ref, fasts = _each_code(monkeypatch, {"simulation.t_final": 0.5, "controller": _named_controllers()["dafc-comp"]})
+    for code, fast in fasts.items():
+        assert fast.meta["code"] == code
+        # the step at which a runaway crosses max_state is the CPU's rounding, not the code's
+        assert_same_runaway(fast, ref, window=(0.125, 0.145), agree_until=0.07)
+        assert fast.metrics["t_final"] == fast.t[-1]  # a diverged run keeps what it computed
 
 
 def _right_angled(rigid):
