@@ -194,3 +194,52 @@ def test_a_failing_compiler_is_reported_and_numba_runs(tmp_path, monkeypatch, fr
     assert res.status == "ok" and res.meta["code"] == "specialised"
     monkeypatch.setenv("FLEXJOINT_BACKEND", "numba")
     np.testing.assert_array_equal(res.x, simulate(sc).x)
+
+
+_SELECTS = {  # statement -> whether its value is a truth (C's 1.0 or 0.0) rather than an operand
+    "r = (x < y)": True, "r = (x >= y)": True, "r = (x == y)": True, "r = (x != y)": True,
+    "r = (x < y < z)": True, "r = (x and y)": True, "r = (x and y and z)": True, "r = (x or y)": True,
+    "r = (not x)": True, "r = (y if x else z)": False, "r = (y if (x > z) else z)": False,
+    "r = min(x, y)": False, "r = max(x, y)": False, "r = abs(x)": False,
+}
+
+
+def test_pow2_and_selects_give_the_values_of_the_statements(tmp_path, monkeypatch):
+    """What the C printer writes so that gcc vectorises the lanes: 2^k without an integer
+    conversion (fj_pow2) is 2^k to the bit for every k of the exp's table, and comparisons,
+    and/or/not and conditionals as branch-free selects give the statements' values, NaN, signed
+    zeros and infinities included, under the backend's flags."""
+    import ctypes
+
+    from flexjoint.specialised import csource
+
+    if cmodule.compiler() is None:
+        pytest.skip("needs a C compiler (cc, gcc or clang; apt-get install gcc)")
+    monkeypatch.setenv("FLEXJOINT_CACHE_DIR", str(tmp_path))
+    printer = csource._Printer({})
+    bodies = []
+    for j, line in enumerate(_SELECTS):
+        (c_line,) = printer.lines([line], {"x", "y", "z", "r"})
+        bodies.append(f"        {c_line} out[i * {len(_SELECTS)} + {j}] = r;")
+    source = "\n".join([
+        "#include <math.h>", "#include <stdint.h>", "#include <string.h>", csource.POW2,
+        "void pow2_all(double *out) { for (int k = -1074; k <= 1023; k++) out[k + 1074] = fj_pow2((double)k); }",
+        "void selects(int64_t count, const double *xs, double *out)", "{",
+        "    for (int64_t i = 0; i < count; i++) {",
+        "        const double x = xs[3 * i], y = xs[3 * i + 1], z = xs[3 * i + 2];", "        double r;",
+        *bodies, "    }", "}", ""])
+    lib = ctypes.CDLL(str(cmodule.build(source, "a test of fj_pow2 and the selects")))
+    pow2 = np.empty(2098)
+    lib.pow2_all(ctypes.c_void_p(pow2.ctypes.data))
+    np.testing.assert_array_equal(pow2.view(np.int64), np.ldexp(1.0, np.arange(-1074, 1024)).view(np.int64))
+
+    values = [0.0, -0.0, 1.0, 2.5, -3.0, np.inf, -np.inf, np.nan]
+    xs = np.array([(x, y, z) for x in values for y in values for z in values])
+    out = np.empty((len(xs), len(_SELECTS)))
+    lib.selects(ctypes.c_int64(len(xs)), ctypes.c_void_p(xs.ctypes.data), ctypes.c_void_p(out.ctypes.data))
+    for j, (line, truth) in enumerate(_SELECTS.items()):
+        expr = line.split(" = ", 1)[1]
+        want = np.array([eval(expr, {}, {"x": x, "y": y, "z": z}) for x, y, z in xs.tolist()], dtype=float)
+        if truth:
+            want = (want != 0.0).astype(float)  # C's truths; Python's `and` / `or` return an operand
+        np.testing.assert_array_equal(out[:, j].view(np.int64), want.view(np.int64), err_msg=line)

@@ -30,9 +30,12 @@ from .lanes import LANES
 
 #: Flags of the generated code: C99 as the export's, no contraction into FMAs (the numba form
 #: rounds every operation on its own), errno-free sqrt, vector units of this CPU, and the
-#: ``omp simd`` loops of the lanes.
-FLAGS = ("-std=c99", "-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fopenmp-simd", "-fPIC",
-         "-shared")
+#: ``omp simd`` loops of the lanes. ``-fno-trapping-math`` lets gcc evaluate both arms of a
+#: select, which the lanes' loops need to vectorise; it changes no value (no option that
+#: reassociates, drops signed zeros or assumes finite numbers is on), and it is what LLVM, and so
+#: numba, assumes by default.
+FLAGS = ("-std=c99", "-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math",
+         "-fopenmp-simd", "-fPIC", "-shared")
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
 _D = ctypes.c_double

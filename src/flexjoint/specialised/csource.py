@@ -9,7 +9,11 @@ library by a hash of it).
 
 The lane unit prints the lanes' segments (:func:`.lanes.segments`: arithmetic, which the C
 compiler vectorises, apart from the calls) as ``for (l = 0; l < LANES; l++)`` loops over one
-workspace ``G``, in :class:`.lanes.Layout`'s places.
+workspace ``G``, in :class:`.lanes.Layout`'s places. What gcc vectorises is what it can turn
+into selects: comparisons, ``and``/``or``/``not`` and conditionals print as selects of doubles
+(:meth:`_Printer.expr`), 2^k in the exp without a conversion to an integer (:data:`POW2`), both
+with the values they had; ``-fno-trapping-math`` (:data:`.cmodule.FLAGS`) lets it evaluate both
+arms of a select.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import ast
 
 from .. import fused
-from ..export.cprint import CPrinter, PrintError, parse
+from ..export.cprint import _COMPARE, CPrinter, PrintError, parse
 from .lanes import LANES, Layout, segments, vector_exp
 
 _SECTIONS = ("state", "ctrl", "given", "out", "plant")  # the recorder's outputs keep libm's, as in .source
@@ -43,16 +47,7 @@ _HEAD = r"""/* flexjoint generated closed loop (flexjoint.specialised.csource; d
 #define ACC_SIZE {acc_size}
 {acc}
 
-/* 2^k exactly, for an integral k in [-1074, 1023]: the lanes' exp's table POW2[k + 1074] */
-static inline double fj_pow2(double k)
-{{
-    const int64_t e = (int64_t)k;
-    const uint64_t bits = e >= -1022 ? (uint64_t)(e + 1023) << 52 : (uint64_t)1 << (e + 1074);
-    double out;
-    memcpy(&out, &bits, sizeof out);
-    return out;
-}}
-
+{pow2}
 /* Python's (and numba's) max(a, b): a unless b is beyond */
 static inline double fj_max(double a, double b) {{ return b > a ? b : a; }}
 
@@ -67,6 +62,30 @@ void fj_extend(int64_t rows, double *pfs)
 {{
     for (int64_t r = 0; r < rows; r++) fj_coefficients(pfs + r * EXTENDED);
 }}
+"""
+
+
+#: 2^k for the lanes' exp (:c:func:`fj_pow2`), in every unit.
+POW2 = r"""/* 2^j for an integral j in [-1022, 1023]: j + 1023 + 2^52 holds j + 1023 in its low bits, shifted
+   into the exponent field (no conversion to an integer, which AVX2 has no vector form of) */
+static inline double fj_pow2_normal(double j)
+{
+    const double biased = (j + 1023.0) + 4503599627370496.0;
+    uint64_t bits;
+    memcpy(&bits, &biased, sizeof bits);
+    bits <<= 52;
+    double out;
+    memcpy(&out, &bits, sizeof out);
+    return out;
+}
+
+/* 2^k exactly, for an integral k in [-1074, 1023]: the lanes' exp's table POW2[k + 1074]; below
+   -1022 as 2^-1022 2^(k + 1022), a product of powers of two that is exact */
+static inline double fj_pow2(double k)
+{
+    const double normal = k > -1022.0 ? k : -1022.0;
+    return fj_pow2_normal(normal) * fj_pow2_normal(k - normal);
+}
 """
 
 
@@ -95,6 +114,43 @@ class _Printer(CPrinter):
             return f"fj_pow2({self.expr(node.left.args[0])})"
         raise PrintError(f"POW2[{ast.unparse(node) if isinstance(node, ast.AST) else node}] has no C form")
 
+    def expr(self, node: ast.AST) -> str:
+        """As :meth:`CPrinter.expr`, with the same values, but comparisons, ``and``, ``or``,
+        ``not`` and ``a if c else b`` as selects of doubles that evaluate every operand: no
+        short-circuit branch, and no mix of truth types, which keep gcc from vectorising the
+        lanes' loops."""
+        if isinstance(node, ast.Compare):
+            return self._select(self._test(node), "1.0", "0.0")
+        if isinstance(node, ast.BoolOp):  # C's && and || (1.0 or 0.0), as products of truths
+            truths = [self._select(self._test(v), "1.0", "0.0") for v in node.values]
+            if isinstance(node.op, ast.And):
+                return "(" + " * ".join(truths) + ")"
+            falses = " * ".join(f"(1.0 - {t})" for t in truths)
+            return f"(1.0 - {falses})"
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            return self._select(f"({self.expr(node.operand)} == 0.0)", "1.0", "0.0")
+        if isinstance(node, ast.IfExp):
+            return self._select(self._test(node.test), self.expr(node.body), self.expr(node.orelse))
+        return super().expr(node)
+
+    @staticmethod
+    def _select(test: str, a: str, b: str) -> str:
+        return f"({test} ? {a} : {b})"
+
+    def _test(self, node: ast.AST) -> str:
+        """``node`` as a C truth value (an int): a comparison itself, any other value ``!= 0.0``
+        (Python's truth of a double, NaN true)."""
+        if isinstance(node, ast.Compare):
+            parts, left = [], node.left
+            for op, right in zip(node.ops, node.comparators):
+                sym = _COMPARE.get(type(op))
+                if sym is None:
+                    raise PrintError(f"comparison {ast.unparse(node)} cannot be printed")
+                parts.append(f"({self.expr(left)} {sym} {self.expr(right)})")
+                left = right
+            return parts[0] if len(parts) == 1 else "(" + " & ".join(parts) + ")"
+        return f"({self.expr(node)} != 0.0)"
+
     def lines(self, lines: list[str], declared: set[str] | None = None) -> list[str]:
         return self.statements([parse(line) for line in lines], declared)
 
@@ -115,7 +171,7 @@ def _head(st: dict, description: str, printer: _Printer) -> str:
                         size=st["size"], extended=st["extended"], wsize=st["wsize"], w_ref=st["w_ref"],
                         w_cur=st["w_cur"], w_spring=st["w_spring"], electric=int(bool(st["electric"])),
                         noise_cols=4 * st["n"], lanes=LANES, acc_size=fused.acc_size(st["n"]), acc=_acc_defines(),
-                        setup="\n".join(_indent(printer.lines(st["setup"]))))
+                        pow2=POW2, setup="\n".join(_indent(printer.lines(st["setup"]))))
 
 
 def scalar(st: dict, description: str) -> str:

@@ -153,13 +153,14 @@ int64_t fj_lanes_scratch(void)
 static void fj_group(const double *S0, double dt, int64_t steps, int64_t every, int64_t hold, double max_state,
                      double *restrict G, double *ACC, double *ENDS, double *scratch)
 {
-    double *S = scratch, *K = S + M * LANES, *TMP = K + 4 * M * LANES, *U = TMP + M * LANES, *UH = U + N * LANES;
-    double *DZH = UH + N * LANES, *NANS = DZH + (M - NX) * LANES + 1, *TOP = NANS + LANES;
-    double *alive = TOP + LANES, *keep_ = alive + LANES;
+    double *restrict S = scratch, *restrict K = S + M * LANES, *restrict TMP = K + 4 * M * LANES;
+    double *U = TMP + M * LANES, *UH = U + N * LANES;
+    double *DZH = UH + N * LANES;
+    double *alive = DZH + (M - NX) * LANES + 1, *keep_ = alive + LANES;
     int64_t k_out[LANES];
     for (int64_t i = 0; i < N * LANES; i++) { U[i] = 0.0; UH[i] = 0.0; }
     for (int64_t i = 0; i < (M - NX) * LANES + 1; i++) DZH[i] = 0.0;
-    for (int l = 0; l < LANES; l++) { alive[l] = 1.0; keep_[l] = 1.0; NANS[l] = 0.0; TOP[l] = 0.0; k_out[l] = 0; }
+    for (int l = 0; l < LANES; l++) { alive[l] = 1.0; keep_[l] = 1.0; k_out[l] = 0; }
     for (int l = 0; l < LANES; l++)
         for (int64_t i = 0; i < M; i++) S[i * LANES + l] = S0[l * M + i];
     for (int64_t i = 0; i < LANES * ACC_SIZE; i++) ACC[i] = 0.0;
@@ -214,22 +215,29 @@ static void fj_group(const double *S0, double dt, int64_t steps, int64_t every, 
             TMP[i] = S[i] + (dt / 6.0) * (K[i] + 2.0 * K[M * LANES + i] + 2.0 * K[2 * M * LANES + i]
                                           + K[3 * M * LANES + i]);
         /* per lane, as fused._loop: any non-finite entry (v - v is NaN), and the largest finite
-           |entry| of the plant state */
-        for (int l = 0; l < LANES; l++) { NANS[l] = 0.0; TOP[l] = 0.0; }
-        for (int64_t i = 0; i < M; i++) {
+           |entry| of the plant state; in local arrays, which gcc keeps in vector registers */
+        double nans[LANES], tops[LANES];
+        for (int l = 0; l < LANES; l++) { nans[l] = 0.0; tops[l] = 0.0; }
+        for (int64_t i = 0; i < NX; i++) {
             for (int l = 0; l < LANES; l++) {
                 const double v = TMP[i * LANES + l];
-                NANS[l] += v - v;
+                nans[l] += v - v;
                 double a = fabs(v);
                 a = a < INFINITY ? a : 0.0;
-                if (i < NX) TOP[l] = a > TOP[l] ? a : TOP[l];
+                tops[l] = a > tops[l] ? a : tops[l];
+            }
+        }
+        for (int64_t i = NX; i < M; i++) {
+            for (int l = 0; l < LANES; l++) {
+                const double v = TMP[i * LANES + l];
+                nans[l] += v - v;
             }
         }
         int running = 0;
         for (int l = 0; l < LANES; l++) {
             if (alive[l] == 0.0) { keep_[l] = 0.0; continue; }
-            int bad = NANS[l] == 0.0 ? 0 : 1;
-            const double top = TOP[l];
+            int bad = nans[l] == 0.0 ? 0 : 1;
+            const double top = tops[l];
             if (bad == 0 && top > max_state) bad = 2;
             keep_[l] = bad == 0 ? 1.0 : 0.0;
             if (bad) {
@@ -246,9 +254,15 @@ static void fj_group(const double *S0, double dt, int64_t steps, int64_t every, 
                 running = 1;
             }
         }
-        for (int64_t i = 0; i < M; i++)
-            for (int l = 0; l < LANES; l++)
-                S[i * LANES + l] = keep_[l] != 0.0 ? TMP[i * LANES + l] : S[i * LANES + l];
+        int every_lane = 1; /* the common case: a plain copy, no select per entry */
+        for (int l = 0; l < LANES; l++) every_lane &= keep_[l] != 0.0;
+        if (every_lane) {
+            for (int64_t i = 0; i < M * LANES; i++) S[i] = TMP[i];
+        } else {
+            for (int64_t i = 0; i < M; i++)
+                for (int l = 0; l < LANES; l++)
+                    S[i * LANES + l] = keep_[l] != 0.0 ? TMP[i * LANES + l] : S[i * LANES + l];
+        }
         if (!running) break;
     }
     for (int l = 0; l < LANES; l++) {
