@@ -32,7 +32,8 @@ MATH = {"cos": "cos", "sin": "sin", "tan": "tan", "exp": "exp", "log": "log", "t
         "asin": "asin", "acos": "acos", "sinh": "sinh", "cosh": "cosh", "atan2": "atan2", "pow": "pow",
         "sqrt": "sqrt", "floor": "floor", "fabs": "fabs"}
 _BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
-_COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+#: Python comparison nodes and their C operators (the C backend prints them as selects).
+COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
 
 
 def c_literal(x: float) -> str:
@@ -193,7 +194,7 @@ class CPrinter:
         if isinstance(node, ast.Compare):
             parts, left = [], node.left
             for op, right in zip(node.ops, node.comparators):
-                sym = _COMPARE.get(type(op))
+                sym = COMPARE.get(type(op))
                 if sym is None:
                     raise PrintError(f"comparison {ast.unparse(node)} cannot be printed")
                 parts.append(f"({self.expr(left)} {sym} {self.expr(right)})")
