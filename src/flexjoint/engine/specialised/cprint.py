@@ -32,8 +32,8 @@ MATH = {"cos": "cos", "sin": "sin", "tan": "tan", "exp": "exp", "log": "log", "t
         "asin": "asin", "acos": "acos", "sinh": "sinh", "cosh": "cosh", "atan2": "atan2", "pow": "pow",
         "sqrt": "sqrt", "floor": "floor", "fabs": "fabs"}
 _BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/"}
-#: Python comparison nodes and their C operators (the C backend prints them as selects).
-COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+#: Python comparison nodes and their C operators.
+_COMPARE = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
 
 
 def c_literal(x: float) -> str:
@@ -192,13 +192,7 @@ class CPrinter:
                 return f"(!{a})"
             raise PrintError(f"{ast.unparse(node)} cannot be printed")
         if isinstance(node, ast.Compare):
-            parts, left = [], node.left
-            for op, right in zip(node.ops, node.comparators):
-                sym = COMPARE.get(type(op))
-                if sym is None:
-                    raise PrintError(f"comparison {ast.unparse(node)} cannot be printed")
-                parts.append(f"({self.expr(left)} {sym} {self.expr(right)})")
-                left = right
+            parts = self.comparisons(node)
             return parts[0] if len(parts) == 1 else "(" + " && ".join(parts) + ")"
         if isinstance(node, ast.BoolOp):
             op = " && " if isinstance(node.op, ast.And) else " || "
@@ -220,6 +214,17 @@ class CPrinter:
         else:
             key = index  # the hook prints a computed index itself (it knows its type)
         return self.subscripts[node.value.id](key)
+
+    def comparisons(self, node: ast.Compare) -> list[str]:
+        """Each link of a (chained) comparison as a parenthesised C comparison."""
+        parts, left = [], node.left
+        for op, right in zip(node.ops, node.comparators):
+            sym = _COMPARE.get(type(op))
+            if sym is None:
+                raise PrintError(f"comparison {ast.unparse(node)} cannot be printed")
+            parts.append(f"({self.expr(left)} {sym} {self.expr(right)})")
+            left = right
+        return parts
 
     def call(self, node: ast.Call) -> str:
         fn = node.func

@@ -21,7 +21,7 @@ from __future__ import annotations
 import ast
 
 from .. import fused
-from .cprint import COMPARE, CPrinter, PrintError, parse
+from .cprint import CPrinter, PrintError, parse
 from .lanes import LANES, Layout, segments, vector_exp
 
 _SECTIONS = ("state", "ctrl", "given", "out", "plant")  # the recorder's outputs keep libm's, as in .source
@@ -141,13 +141,7 @@ class _Printer(CPrinter):
         """``node`` as a C truth value (an int): a comparison itself, any other value ``!= 0.0``
         (Python's truth of a double, NaN true)."""
         if isinstance(node, ast.Compare):
-            parts, left = [], node.left
-            for op, right in zip(node.ops, node.comparators):
-                sym = COMPARE.get(type(op))
-                if sym is None:
-                    raise PrintError(f"comparison {ast.unparse(node)} cannot be printed")
-                parts.append(f"({self.expr(left)} {sym} {self.expr(right)})")
-                left = right
+            parts = self.comparisons(node)
             return parts[0] if len(parts) == 1 else "(" + " & ".join(parts) + ")"
         return f"({self.expr(node)} != 0.0)"
 
