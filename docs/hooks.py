@@ -71,8 +71,8 @@ def api_pages() -> dict[str, str]:
         pages[path] = "\n".join(body)
         rows.append(f"| [`{name}`]({path.removeprefix('api/')}) | {summary.replace('|', '/')} |")
     index = ["# API reference", "",
-             "Written at build time from the numpydoc docstrings of every public module (mkdocstrings), "
-             "layer by layer from the bottom (docs/architecture.md). "
+             "Written at build time from the numpydoc docstrings of every public module (mkdocstrings): "
+             "one page per layer of the package and per subpackage inside a layer (the layers: docs/architecture.md). "
              "What most users import is at the top of the package: `flexjoint.load_scenario`, "
              "`simulate`, `load_urdf`, `linearize`, `tune`, `identify`, `export`, and the control "
              "classes of `flexjoint.control`.", "", "| module | what it holds |", "|---|---|", *rows, ""]
