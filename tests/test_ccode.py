@@ -44,6 +44,7 @@ def fresh_backend(monkeypatch):
     cmodule.compiler.cache_clear()
 
 
+@pytest.mark.slow
 def test_c_and_numba_give_the_same_bits(monkeypatch):
     """Closed-form code, a single run and batch rows (SIMD lanes, a padded group): C and numba
     agree to the bit, so the fallback is not another answer (general code: the next test)."""

@@ -16,6 +16,16 @@ from helpers import assert_same_runaway
 pytestmark = pytest.mark.slow
 
 
+def test_fast_engine_gives_the_reference_mise_over_the_full_paper_sim1():
+    """Over the full 20 s the adaptive fuzzy loop amplifies rounding differences, so the two
+    engines are compared on MISE (within 0.1 %), not on states. The NumPy path takes ~150 s."""
+    fast = simulate(load_scenario("paper-sim1"))
+    ref = simulate(load_scenario("paper-sim1", {"simulation.engine": "reference"}))
+    assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
+    assert fast.status == ref.status == "ok"
+    assert fast.metrics["mise"] == pytest.approx(ref.metrics["mise"], rel=1e-3)
+
+
 @pytest.mark.parametrize("name", ["paper-sim1", "paper-sim1-nocomp", "paper-sim2-stiff"])
 def test_default_dt_is_converged(name):
     sc = load_scenario(name)
@@ -27,16 +37,6 @@ def test_default_dt_is_converged(name):
     recorded = sc.provenance["dt_study"]
     i = recorded["dt"].index(sc.simulation.dt)
     assert recorded["MISE"][i] == pytest.approx(coarse.metrics["mise"], rel=1e-3)
-
-
-def test_fast_engine_gives_the_reference_mise_over_the_full_paper_sim1():
-    """Over the full 20 s the adaptive fuzzy loop amplifies rounding differences, so the two
-    engines are compared on MISE (within 0.1 %), not on states. The NumPy path takes ~150 s."""
-    fast = simulate(load_scenario("paper-sim1"))
-    ref = simulate(load_scenario("paper-sim1", {"simulation.engine": "reference"}))
-    assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
-    assert fast.status == ref.status == "ok"
-    assert fast.metrics["mise"] == pytest.approx(ref.metrics["mise"], rel=1e-3)
 
 
 def test_fast_engine_gives_the_reference_divergence_of_paper_sim2():

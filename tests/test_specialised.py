@@ -153,6 +153,39 @@ def test_batch_groups_rows_by_structure(monkeypatch):
         assert a["mise"] == pytest.approx(b["mise"], rel=1e-9)
 
 
+@pytest.mark.parametrize("variant", ["specialised", "general"])
+def test_switched_off_terms_fold_away_and_a_batch_mixing_on_and_off_rows_equals_each_run_alone(monkeypatch, variant):
+    """The robust modifications at their off values (sigma_mod 0, weight_bound inf) are no code:
+    their statements fold away. Rows with them on and off are different structures; a batch that
+    mixes them runs each row as it runs alone, to the bit."""
+    from flexjoint.scenario.api import prepare
+    from flexjoint.scenario.batch import run_batch
+
+    monkeypatch.setenv("FLEXJOINT_SPECIALISE", "always" if variant == "specialised" else "never")
+    sets = [{}, {"controller.sigma_mod": 0.5}, {"controller.weight_bound": 0.05},
+            {"controller.sigma_mod": 0.5, "controller.weight_bound": 0.05}]
+    scenarios = [load_scenario("paper-sim1", {"simulation.t_final": 0.3, **s}) for s in sets]
+    plans = []
+    for sc in scenarios:
+        _, arm, ctrl, ref, _ = prepare(sc)
+        plans.append(specialised.plan(arm, ctrl, ref, None))
+    keys = [specialised.code_key(p, p.pf) for p in plans]
+    assert len(set(keys)) == 4
+    lines = [sum(len(v) for k, v in specialised.statements(p, variant).items() if k in ("ctrl", "state"))
+             for p in plans]
+    assert lines[0] < min(lines[1:])  # leak and projection: no statement when off
+    folded = specialised.statements(plans[0], variant)
+    unfolded = specialised.statements(plans[0], variant, switches=False)
+    assert len(folded["ctrl"]) < len(unfolded["ctrl"])  # an export keeps every term (switches=False)
+    alone = [simulate(sc) for sc in scenarios]
+    assert all(r.meta["code"] == variant for r in alone)
+    rows = run_batch(scenarios, chunk=8, threads=1)
+    for r, row in zip(alone, rows):
+        assert row["status"] == r.status == "ok"
+        assert row["mise"] == pytest.approx(r.metrics["mise"], rel=1e-12, abs=0)
+    assert len({round(row["mise"], 12) for row in rows}) == 4  # each modification reaches its code
+
+
 def test_unsupported_pieces_use_the_general_loop(monkeypatch):
     monkeypatch.setenv("FLEXJOINT_SPECIALISE", "always")
     for kind in ("efl", "pd-ff"):

@@ -34,6 +34,7 @@ def _wait(predicate, timeout, what):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+@pytest.mark.slow
 def test_dask_sweep_survives_a_killed_worker_and_equals_local(tmp_path):
     local = run_sweep("paper-sim1", tmp_path / "local", quiet=True, **SWEEP)  # also warms the compiled cache
     assert local.statuses == {"ok": 400}

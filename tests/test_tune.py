@@ -193,13 +193,14 @@ def _wait_for_trials(out, count, proc, timeout=300):
 
 
 def test_kill_9_loses_at_most_the_batch_in_flight_and_resuming_equals_the_uninterrupted_study(tmp_path):
-    whole = tune("paper-sim1", tmp_path / "whole", PARAMS, 16, seed=7, sets={"simulation.t_final": 2.0,
+    # a warm batch of 4 can take under 0.1 s: 24 trials leave the kill room to land mid-study
+    whole = tune("paper-sim1", tmp_path / "whole", PARAMS, 24, seed=7, sets={"simulation.t_final": 2.0,
                                                                           "reference.duration": 2.0},
                  over=["nominal", "model+20"], batch=4)
     out = tmp_path / "killed"
-    proc = subprocess.Popen(_command(out, 16), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(_command(out, 24), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _wait_for_trials(out, 4, proc)
-    time.sleep(0.3)  # inside the next batch
+    time.sleep(0.05)  # into the next batch, being asked or run
     proc.kill()
     proc.wait()
     import optuna
@@ -207,15 +208,16 @@ def test_kill_9_loses_at_most_the_batch_in_flight_and_resuming_equals_the_uninte
     from flexjoint.studies.tune.journal import storage
 
     states = [t.state.name for t in optuna.load_study(study_name="flexjoint", storage=storage(out)).trials]
-    assert 4 <= states.count("COMPLETE") < 16  # killed part-way
+    assert 4 <= states.count("COMPLETE") < 24  # killed part-way
     with open(out / "study.journal", "ab") as fh:  # and a line torn by the kill
         fh.write(b'{"op_code": 6, "worker_id": "x", "trial_id": 99, "us')
-    res = subprocess.run(_command(out, 16), capture_output=True, text=True, timeout=600)
+    res = subprocess.run(_command(out, 24), capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     study = optuna.load_study(study_name="flexjoint", storage=storage(out))
     assert _completed(study) == _completed(whole.study)
     lost = [t for t in study.get_trials(deepcopy=False) if t.state.name != "COMPLETE"]
-    assert len(lost) < 4 and all(t.state.name == "FAIL" and LOST in t.user_attrs for t in lost)
+    # the batch in flight (4 trials) at most: all of it when the kill struck while it was being asked
+    assert len(lost) <= 4 and all(t.state.name == "FAIL" and LOST in t.user_attrs for t in lost)
 
 
 def _completed(study):

@@ -141,6 +141,7 @@ def _arm_like(image: np.ndarray) -> np.ndarray:
     return (image.max(axis=-1) - image.min(axis=-1) > 40) | (image.max(axis=-1) < 110)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", sorted(MOVES))
 def test_the_page_in_chromium(browser, tmp_path_factory, scenario):
     from selenium.webdriver.common.action_chains import ActionChains

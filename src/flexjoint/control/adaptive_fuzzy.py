@@ -39,6 +39,11 @@ class AdaptiveFuzzyParams(LawParams):
                                 description="projection radius of each joint's weights (inf: no projection)")
 
 
+#: The values of :func:`fuzzy_values` that switch a robust modification off at 0 (``leak``) or
+#: inf (``bound``): the paper's laws compile without them (:class:`flexjoint.control.law.CompiledPart`).
+SWITCHES = ("leak", "bound")
+
+
 def fuzzy_values(gain: np.ndarray, scale: FuzzyScaling | FuzzyBasis, p: np.ndarray, leakage: float,
                  bound: float) -> dict[str, np.ndarray]:
     """The compiled parameters of :func:`fuzzy_law`."""
@@ -49,10 +54,12 @@ def fuzzy_values(gain: np.ndarray, scale: FuzzyScaling | FuzzyBasis, p: np.ndarr
             "bound": np.array(float(bound))}
 
 
-def _mu_p(x):
-    # mu_P of eq. (22), 2x^2 up to 0.5 and 1 - 2(x - 1)^2 up to 1 (the reading of flexjoint.control.fuzzy.mu_p)
-    xc = np.clip(x, 0.0, 1.0)
-    return np.where(xc <= 0.5, 2.0 * xc * xc, 1.0 - 2.0 * ((xc - 1.0) * (xc - 1.0)))
+def _mu_pn(x):
+    # mu_P(x) and mu_N(x) = mu_P(-x) of eq. (22), 2x^2 up to 0.5 and 1 - 2(x - 1)^2 up to 1 (the
+    # reading of flexjoint.control.fuzzy.mu_p): one of them is 0, the other the same grade of |x|
+    xc = np.minimum(np.abs(x), 1.0)
+    grade = np.where(xc <= 0.5, 2.0 * xc * xc, 1.0 - 2.0 * ((xc - 1.0) * (xc - 1.0)))
+    return np.where(x > 0.0, grade, 0.0), np.where(x < 0.0, grade, 0.0)
 
 
 def fuzzy_law(z, x1, x2, p, sign: float):
@@ -66,15 +73,17 @@ def fuzzy_law(z, x1, x2, p, sign: float):
     a = x1 / p.scale[0]
     b = x2 / p.scale[1]
     its2 = 1.0 / (2.0 * (p.sigma * p.sigma))
-    ma = [_mu_p(a), np.exp(-(a * a) * its2), _mu_p(-a)]
-    mb = [_mu_p(b), np.exp(-(b * b) * its2), _mu_p(-b)]
+    pa, na = _mu_pn(a)
+    pb, nb = _mu_pn(b)
+    ma = [pa, np.exp(-(a * a) * its2), na]
+    mb = [pb, np.exp(-(b * b) * its2), nb]
     inv = 1.0 / ((ma[0] + ma[1] + ma[2]) * (mb[0] + mb[1] + mb[2]))
     ia = [m * inv for m in ma]
     psi = np.stack([ia[i] * mb[k] for i in range(3) for k in range(3)], axis=-1)  # (n, 9)
     w = z.reshape(n, 9)
     u = np.sum(w * psi, axis=1)
     xp2 = p.gain * (x1 * p.p01 + x2 * p.p11)
-    dw = sign * (xp2[:, None] * psi) - p.leak * w
+    dw = (sign * xp2)[:, None] * psi - p.leak * w
     norm2 = np.sum(w * w, axis=1)
     outward = np.sum(w * dw, axis=1)
     active = (p.bound < math.inf) & (norm2 >= p.bound * p.bound) & (outward > 0.0)

@@ -20,6 +20,7 @@ from .adaptive_fuzzy import (
     fuzzy_law,
     fuzzy_values,
     robust_update,
+    SWITCHES,
 )
 from .base import Measurement, RefSample
 from .law import CompiledPart, Law, PerJointPositive
@@ -136,7 +137,7 @@ class FlexibilityCompensator(Law):
 
     def compiled_part(self) -> CompiledPart:
         values = {"r": self.r, **fuzzy_values(self.gamma, self.fuzzy, self.p, self.leakage, self.bound)}
-        return CompiledPart(self.law, values, None, self.state_size)
+        return CompiledPart(self.law, values, None, self.state_size, switches=SWITCHES)
 
     def law(self, t, y, ref, p, m, z):
         """Eq. (18) with (13) and law (35): the deflection delta = theta - q / r and its rate

@@ -18,6 +18,7 @@ from .adaptive_fuzzy import (
     check_robust_options,
     fuzzy_law,
     fuzzy_values,
+    SWITCHES,
     robust_update,
 )
 from .base import Measurement, RefSample
@@ -114,7 +115,7 @@ class DecentralizedAdaptiveFuzzy(Law):
 
     def compiled_part(self) -> CompiledPart:
         return CompiledPart(self.law, fuzzy_values(self.alpha, self.fuzzy, self.p, self.leakage, self.bound), None,
-                            self.state_size)
+                            self.state_size, switches=SWITCHES)
 
     def law(self, t, y, ref, p, m, z):
         """Eq. (46) with law (55): the tracking error e = q_ref - q and its rate drive the fuzzy

@@ -49,7 +49,13 @@ class LawParams(BaseModel):
 @dataclass(frozen=True)
 class CompiledPart:
     """What the engine needs of one controller part: its law, its parameter values by name, the
-    model its dynamics calls use, and its state size."""
+    model its dynamics calls use, and its state size.
+
+    ``switches`` names values whose exact 0 or +-inf turns a term of the law off (a leak rate
+    of 0, a bound of inf): where a run's value is one of those, the compiled loop traces it as
+    that number, so the term folds away, and the value is part of the code's structure (a batch
+    that mixes on and off compiles both). Any other value is a parameter like the rest.
+    """
 
     law: Callable
     values: dict
@@ -57,6 +63,7 @@ class CompiledPart:
     state_size: int
     specialisable: bool = True
     wraps: bool = False  # an output stage: its law takes the sum of the parts before it, u_in
+    switches: tuple = ()
 
 
 class NumpyModel:

@@ -89,15 +89,16 @@ def _snapped(key: tuple, n: int) -> bool:
 def structure(p: Plan, variant: str, pf: np.ndarray | None = None) -> tuple | None:
     """The structure key of plan ``p`` for ``variant`` (what its generated code depends on), or
     None if the variant cannot serve it (closed form: too many joints, a twist that is not a
-    multiple of pi/2, a law without a closed form)."""
+    multiple of pi/2, a law without a closed form). The laws' switched-off terms
+    (:meth:`Plan.switch_pattern`) are part of it."""
     if variant == "general":
-        return ("general", p.identity())
+        return ("general", p.identity(), p.switch_pattern(pf))
     if p.n > MAX_JOINTS or not p.specialisable:
         return None
     patterns = p.patterns(pf)
     if not all(_snapped(k, p.n) for k in patterns):
         return None
-    return ("specialised", p.identity(), patterns)
+    return ("specialised", p.identity(), patterns, p.switch_pattern(pf))
 
 
 def variant(p: Plan, pf: np.ndarray | None = None, key: tuple | None = None) -> str:
@@ -120,7 +121,7 @@ def code_key(p: Plan, pf: np.ndarray | None = None) -> tuple:
     if variant(p, pf, spec) == "specialised":
         key = ("c", "specialised", spec)
         return key if c and key not in _failed else ("numba", "specialised", spec)
-    key = ("c", "general", ("general-c", p.identity(), p.exact_patterns(pf)))
+    key = ("c", "general", ("general-c", p.identity(), p.exact_patterns(pf), p.switch_pattern(pf)))
     return key if c and key not in _failed else ("numba", "general", structure(p, "general", pf))
 
 
@@ -218,7 +219,7 @@ def name(p: Plan, backend_: str, variant_: str, pf: np.ndarray | None = None) ->
     if spec is None:
         return None
     if backend_ == "c" and variant_ == "general":
-        spec = ("general-c", p.identity(), p.exact_patterns(pf))
+        spec = ("general-c", p.identity(), p.exact_patterns(pf), p.switch_pattern(pf))
     module = _module(p, (backend_, variant_, spec), pf)
     return None if module is None else module.__name__
 

@@ -75,6 +75,20 @@ class Plan:
         return tuple(tuple(float(v) if v in (0.0, 1.0, -1.0) else None
                            for v in pf[self.layout.offset(a):self.layout.offset(a) + size].tolist()) for a in self.arms)
 
+    def switch_pattern(self, pf: np.ndarray | None = None) -> tuple:
+        """Per switch of the parts (:class:`~flexjoint.control.law.CompiledPart` ``switches``),
+        ``(name, entries)``: each entry that is exactly 0 or +-inf as that number, the others
+        None. The generated code folds those entries (it depends on this pattern)."""
+        pf = self.pf if pf is None else pf
+        out = []
+        for j, cp in enumerate(self.parts):
+            for switch in cp.switches:
+                name = f"part{j}.{switch}"
+                offset, shape = self.layout.blocks[name]
+                values = pf[offset:offset + int(np.prod(shape))].tolist()
+                out.append((name, tuple(float(v) if v == 0.0 or abs(v) == np.inf else None for v in values)))
+        return tuple(out)
+
     def identity(self) -> tuple:
         """The structure apart from the arms' zero patterns: laws, layout, state, conditions."""
         return self._identity
@@ -168,9 +182,23 @@ def with_tau_max(plan_: Plan, tau_max) -> np.ndarray:
     return pf
 
 
-def _namespace(layout: Layout, prefix: str) -> SimpleNamespace:
-    return SimpleNamespace(**{name[len(prefix):]: layout.traced(name) for name in layout.blocks
-                              if name.startswith(prefix)})
+def _namespace(layout: Layout, prefix: str, switched: dict | None = None) -> SimpleNamespace:
+    """A law's parameters ``prefix*`` as traced loads; the entries of ``switched``
+    (:meth:`Plan.switch_pattern`) that hold a number are that number."""
+    out = {}
+    for name in layout.blocks:
+        if not name.startswith(prefix):
+            continue
+        value = layout.traced(name)
+        fixed = (switched or {}).get(name)
+        if fixed is not None and any(v is not None for v in fixed):
+            flat = np.array(value, dtype=object).reshape(-1)
+            for k, v in enumerate(fixed):
+                if v is not None:
+                    flat[k] = v
+            value = flat[0] if np.ndim(value) == 0 else flat.reshape(np.shape(value)).view(Traced)
+        out[name[len(prefix):]] = value
+    return SimpleNamespace(**out)
 
 
 def _model(layout: Layout, n: int, block: str, arm: str, provider) -> TracedModel:
@@ -269,7 +297,7 @@ class _RefInputs:
 
 
 def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=None,
-               reference_inputs: bool = False, disturbance_inputs: bool = False) -> dict:
+               reference_inputs: bool = False, disturbance_inputs: bool = False, switches: bool = True) -> dict:
     """The right-hand side of plan ``p`` in sections of statement lines, for ``variant``
     ``"general"`` (kernel calls) or ``"specialised"`` (closed-form dynamics):
 
@@ -283,9 +311,12 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
     provider instead of the variant's; with ``reference_inputs`` the laws read the reference
     from ``ref_in[k * n + i]`` (order k, joint i), and a section ``ref_in`` computes those
     values (the orders read, at least q_ref and q_ref'; ``ref_orders`` their count); with
-    ``disturbance_inputs`` the plant adds ``phi_in[i]`` to the link-side disturbance.
+    ``disturbance_inputs`` the plant adds ``phi_in[i]`` to the link-side disturbance. With
+    ``switches`` (the default) the laws' switched-off terms fold away (:meth:`Plan.switch_pattern`);
+    without, every switch stays a parameter (an exported law keeps all its terms).
     """
     n, layout = p.n, p.layout
+    switched = dict(p.switch_pattern(pf)) if switches else {}
     tr = Tracer(layout.size)
     ws = Workspace(n)
     if dynamics is not None:
@@ -320,7 +351,7 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
             m = None if model is None else _model(layout, n, model[0], model[1], provider)
             z = traced_array([f"s[{nx + p.cuts[j] + k}]" for k in range(cp.state_size)])
             extra = (u,) if cp.wraps else ()
-            out = _call(cp.law, t, y, ref, _namespace(layout, f"part{j}."), m, z, *extra)
+            out = _call(cp.law, t, y, ref, _namespace(layout, f"part{j}.", switched), m, z, *extra)
             uj, dz = out if isinstance(out, tuple) else (out, [])
             uj = np.broadcast_to(np.asarray(uj, dtype=object), (n,)).copy().view(Traced)
             if len(dz) != cp.state_size:
