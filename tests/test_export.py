@@ -208,6 +208,10 @@ def test_the_default_parameters_are_the_scenarios(tmp_path):
     header = (tmp_path / "flexjoint_paper_sim1.h").read_text()
     assert "double fl_kp[3];" in header and "#define FLEXJOINT_PAPER_SIM1_NZ 27" in header
     assert not ex.compiled
+    # switched off in the scenario (0 and inf), the robust terms stay live parameters of the C law:
+    # the compiled loop folds them away, an export does not
+    assert "double compensator_leak;" in header and "p->compensator_leak * z[0]" in text
+    assert text.count("p->compensator_bound") > 1  # its default, and the law's projection test
 
 
 # ------------------------------------------------------------------------------------- the CLI

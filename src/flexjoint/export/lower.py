@@ -140,8 +140,10 @@ def lower(scenario, name: str) -> Lowered:
     st = None
     for attempt in ((variant,) if variant == "general" else (variant, "general")):
         try:
+            # switches=False: the exported parameters all stay live (a leak set to 0 at export
+            # can be set again in the C struct)
             st = statements(p, attempt, pf, dynamics=None if attempt == "specialised" else KernelCalls,
-                            reference_inputs=True, disturbance_inputs=True)
+                            reference_inputs=True, disturbance_inputs=True, switches=False)
             variant = attempt
             break
         except NotSpecialisable:
