@@ -36,6 +36,12 @@ from .lanes import LANES
 #: numba, assumes by default.
 FLAGS = ("-std=c99", "-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math",
          "-fopenmp-simd", "-fPIC", "-shared")
+#: GCC's passes that find nothing to do in the generated code and cost a third of its compile
+#: time: the tracer computes every common subexpression once already (global CSE and partial
+#: redundancy elimination), and the post-allocation scheduler gains nothing on out-of-order CPUs
+#: (measured: the same rates per step and per batch, 1.85 s against 2.76 s for a 7,600-line unit).
+#: Neither changes a value. Other compilers (clang) get FLAGS alone.
+GCC_FLAGS = ("-fno-gcse", "-fno-tree-pre", "-fno-schedule-insns2")
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
 _D = ctypes.c_double
@@ -68,12 +74,24 @@ def compiler() -> tuple[str, ...] | None:
 
 
 @functools.lru_cache(maxsize=None)
+def _version(cmd: tuple) -> str:
+    try:
+        return subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "?"
+
+
+def flags(cmd: tuple) -> tuple[str, ...]:
+    """The flags ``cmd`` compiles with: :data:`FLAGS`, and :data:`GCC_FLAGS` if it is GCC."""
+    version = _version(cmd).lower()
+    gcc = "free software foundation" in version and "clang" not in version
+    return FLAGS + (GCC_FLAGS if gcc else ())
+
+
+@functools.lru_cache(maxsize=None)
 def _identity(cmd: tuple) -> str:
     """What a library depends on besides its text: the compiler's version, flags and the CPU."""
-    try:
-        version = subprocess.run([*cmd, "--version"], capture_output=True, text=True, timeout=30).stdout
-    except (OSError, subprocess.SubprocessError):
-        version = "?"
+    version = _version(cmd)
     try:
         import llvmlite.binding as llvm
 
@@ -82,7 +100,7 @@ def _identity(cmd: tuple) -> str:
         import platform
 
         cpu = platform.processor() or platform.machine()
-    return "\0".join([shlex.join(cmd), version.splitlines()[0] if version else "?", " ".join(FLAGS), cpu])
+    return "\0".join([shlex.join(cmd), version.splitlines()[0] if version else "?", " ".join(flags(cmd)), cpu])
 
 
 def _rate_file() -> Path:
@@ -133,7 +151,8 @@ def build(source: str, what: str) -> Path:
             c_file.write_text(source)
             tmp = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")
             start = time.perf_counter()
-            proc = subprocess.run([*cmd, *FLAGS, str(c_file), "-o", str(tmp), "-lm"], capture_output=True, text=True)
+            proc = subprocess.run([*cmd, *flags(cmd), str(c_file), "-o", str(tmp), "-lm"], capture_output=True,
+                                  text=True)
             if proc.returncode != 0:
                 tmp.unlink(missing_ok=True)
                 detail = " | ".join((proc.stderr or proc.stdout).strip().splitlines()[:6])
