@@ -186,7 +186,8 @@ def check(p: Plan) -> None:
 
 
 def _laws(p: Plan) -> str:
-    return " + ".join(getattr(cp.law, "__qualname__", "?") for cp in p.parts)
+    """The parts' laws as the notices name them: a law's ``label`` if it has one, else its name."""
+    return " + ".join(getattr(cp.law, "label", None) or getattr(cp.law, "__qualname__", "?") for cp in p.parts)
 
 
 def module_for(p: Plan, variant_: str, pf: np.ndarray | None = None, key: tuple | None = None):

@@ -32,6 +32,9 @@ def _no_input(t, y, ref, p, m, z):
     return 0.0 * y.q
 
 
+_no_input.label = "no controller (the plant alone, for the open-loop playback)"  # in the compile notice
+
+
 class _Given:
     """A controller part that outputs nothing, for the plan of the plant alone."""
 
