@@ -163,6 +163,27 @@ def test_fixed_links_rotated_inertials_and_a_general_axis_match_pinocchio(tmp_pa
     assert max(_oracle_errors(mounted, full).values()) < RTOL
 
 
+def test_quarter_turns_in_a_file_are_exact():
+    """rpy of pi/2 as written in a URDF (to double precision) is a quarter turn: exact zeros
+    and ones, not cos(pi/2) = 6e-17, so the compiled dynamics fold them; other angles as before."""
+    half = 1.5707963267948966
+    for rpy in [(half, 0, 0), (0, -half, 0), (0, 0, 2 * half), (half, half, -half), (3 * half, 0, 4 * half)]:
+        rot = transform(rpy=rpy)[:3, :3]
+        assert set(np.unique(rot)) <= {-1.0, 0.0, 1.0}, rot
+        np.testing.assert_allclose(rot, _rpy_by_cosines(rpy), atol=1e-15)
+    tilted = transform(rpy=(half + 1e-9, 0.3, 0))[:3, :3]
+    np.testing.assert_allclose(tilted, _rpy_by_cosines((half + 1e-9, 0.3, 0)), rtol=0, atol=3e-16)
+    assert tilted[1, 1] != 0.0  # 1e-9 rad from a quarter turn is not one
+
+
+def _rpy_by_cosines(rpy):
+    r, p, y = rpy
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
 def test_modified_dh_matches_the_same_arm_in_standard_dh():
     """Craig's modified DH and the standard DH of one 3-joint arm (the same frames renamed) give
     the same D, C q' and g."""

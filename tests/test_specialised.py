@@ -271,16 +271,18 @@ def test_simd_lanes_are_used_for_groups_of_lanes(monkeypatch):
     assert (ends[:, 1] == 40).all() and (ends[:, 2] == 0).all()
 
 
-def test_lane_exp_is_within_two_ulp_of_libm():
+@pytest.mark.parametrize("fused", [True, False])
+def test_lane_exp_is_within_two_ulp_of_libm(fused):
     """The vectorisable exp of the SIMD lanes (specialised.lanes._exp_lines), compiled by numba
-    as in the lanes, against math.exp on the fuzzy memberships' range (x <= 0) and beyond; NaN
-    stays NaN."""
+    as in the lanes, with fused multiply-adds and without, against math.exp on the fuzzy
+    memberships' range (x <= 0) and beyond; NaN stays NaN."""
     from numba import njit
 
     from flexjoint.engine.specialised.lanes import _exp_lines
+    from flexjoint.util.fma import fma
 
-    namespace = {"math": math, "np": np, "POW2": np.ldexp(1.0, np.arange(-1074, 1024))}
-    body = "\n".join("        " + line for line in _exp_lines("y", "xs[i]"))
+    namespace = {"math": math, "np": np, "POW2": np.ldexp(1.0, np.arange(-1074, 1024)), "fma": fma}
+    body = "\n".join("        " + line for line in _exp_lines("y", "xs[i]", fused))
     exec(f"def lane_exp(xs, out):\n    for i in range(xs.size):\n{body}\n        out[i] = y\n", namespace)
     lane_exp = njit(namespace["lane_exp"])
     rng = np.random.default_rng(3)

@@ -13,36 +13,24 @@ is no second Newton-Euler in the repository to keep in step with the kernel.
 
 from __future__ import annotations
 
-import types
 from functools import lru_cache
-from types import SimpleNamespace
 
 import numpy as np
 
-from ..model.kernels import arm_block, mass_bias_flat, workspace_size
-from ..engine.specialised.trace import Sym, Traced, TraceError, Tracer, atom, call, sqrt, traced_array, tracing
+from ..model.kernels import arm_block, workspace_size
+from ..engine.specialised.trace import Sym, Traced, TraceError, Tracer, atom, traced_array, tracing
 from ..engine.specialised.cprint import CPrinter, live, parse
+from ..engine.specialised.inline import traceable_kernel
 
 #: The name the statements use for the call (the C printer maps it to the generated function).
 CALL = "mass_bias"
-
-
-def _math():
-    """``math`` as the traced kernel sees it: its functions on traced values."""
-    return SimpleNamespace(cos=lambda x: call("cos", x), sin=lambda x: call("sin", x), sqrt=sqrt)
-
-
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @lru_cache(maxsize=8)
 def _traced(n: int) -> tuple[tuple[str, ...], tuple]:
     """(statement lines, output values: D row-major upper triangle, then h) of the kernel for n
     joints, reading ``arm[k]``, ``q[i]`` and ``dq[i]``."""
-    kernel = mass_bias_flat.py_func
-    glob = {**kernel.__globals__, "math": _math(), "_cross": _cross}
-    fn = types.FunctionType(kernel.__code__, glob, kernel.__name__, kernel.__defaults__, kernel.__closure__)
+    fn = traceable_kernel()
     tr = Tracer(0)
     arm = np.empty(arm_block(n), dtype=object)
     for k in range(arm.size):
@@ -52,7 +40,7 @@ def _traced(n: int) -> tuple[tuple[str, ...], tuple]:
         x[i], x[n + i] = Sym(f"q[{i}]"), Sym(f"dq[{i}]")
     ws = int(workspace_size(n))
     w = np.full(ws + n * n + n, 0.0, dtype=object)
-    with tracing(tr):
+    with tracing(tr), tr.frozen_while():  # the kernel's own multiply-adds, as numba computes them
         tr.section("kernel")
         fn(arm, 0, n, x, 0, n, w, 0, ws, ws + n * n)
     outputs = tuple(w[ws + n * r + c] for r in range(n) for c in range(r, n)) + tuple(w[ws + n * n + i] for i in range(n))

@@ -7,6 +7,8 @@ with :func:`dataclasses.replace` (or :meth:`FlexibleArm.with_drive`), never by m
 
 from __future__ import annotations
 
+import math
+
 import functools
 
 from dataclasses import dataclass, field, replace
@@ -153,11 +155,21 @@ def _homogeneous(rot: np.ndarray, pos=(0.0, 0.0, 0.0)) -> np.ndarray:
     return t
 
 
+def _cos_sin(angle: float) -> tuple[float, float]:
+    """cos and sin of an angle; a whole number of quarter turns as written in a file (pi/2 to
+    the digits given, within 1e-12 rad) gives exact zeros and ones, not cos(pi/2) = 6e-17, so
+    that the compiled dynamics drop the products with them (their exact zeros fold away)."""
+    turns = angle / (0.5 * math.pi)
+    k = round(turns)
+    if abs(angle - k * 0.5 * math.pi) <= 1e-12:
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[k % 4]
+    return math.cos(angle), math.sin(angle)
+
+
 def transform(xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
     """The 4x4 transform of a URDF ``<origin xyz=... rpy=...>``: translation, then the fixed-axis
     roll-pitch-yaw rotation ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    (cr, sr), (cp, sp), (cy, sy) = (_cos_sin(float(v)) for v in rpy)
     rot = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
                     [-sp, cp * sr, cp * cr]])

@@ -1,10 +1,10 @@
 """Compiled (numba) kernels for the inner loop: D(q) and h = C q' + G in one pass, and a
 Cholesky solve.
 
-They compute exactly what :func:`flexjoint.model.dynamics.mass_and_bias`
-computes (the NumPy reference; the tests hold them to it), with
+They compute what :func:`flexjoint.model.dynamics.mass_and_bias`
+computes (the NumPy reference; the tests hold them to it, to rounding), with
 explicit loops instead of array operations, so a call costs microseconds rather than hundreds
-of microseconds. The numba cache lives beside this file and is keyed by numba on the source.
+of microseconds, and their sums of products as fused multiply-adds (:mod:`flexjoint.util.fma`). The numba cache lives beside this file and is keyed by numba on the source.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..util.fma import fma
 from .arm import FlexibleArm, RigidArm
 
 
@@ -63,7 +64,12 @@ def pack_arm(rigid: RigidArm) -> np.ndarray:
 
 @njit(cache=True, error_model="numpy")
 def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    return fma(ay, bz, -(az * by)), fma(az, bx, -(ax * bz)), fma(ax, by, -(ay * bx))
+
+
+@njit(cache=True, error_model="numpy")
+def _dot(ax, ay, az, bx, by, bz):
+    return fma(az, bz, fma(ay, by, ax * bx))
 
 
 @njit(cache=True, error_model="numpy")
@@ -76,7 +82,7 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
     a call cheap inside the compiled loop (each array argument costs a reference count).
 
     D comes from composite rigid bodies (O(n^2)), h from recursive Newton-Euler with zero
-    acceleration.
+    acceleration. Sums of products are fused multiply-adds (:mod:`flexjoint.util.fma`).
     """
     # scratch rows of 3: axes z, origins o, COMs, world inertias, rotation, then forces, moments
     zr, orow, pcr, iwr, rrow = ks, ks + 3 * n, ks + 3 * (2 * n + 1), ks + 3 * (3 * n + 1), ks + 3 * (6 * n + 1)
@@ -95,32 +101,33 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
         st = a + 16 * i
         # R_i = R_{i-1} Rz(q) St, p_i = p_{i-1} + R_{i-1} Rz(q) st_p
         sx, sy, sz = pf[st + 3], pf[st + 7], pf[st + 11]
-        lx, ly = c * sx - s * sy, s * sx + c * sy
+        lx, ly = fma(c, sx, -(s * sy)), fma(s, sx, c * sy)
         for r in range(3):
             r0, r1, r2 = w[rrow + 3 * r], w[rrow + 3 * r + 1], w[rrow + 3 * r + 2]
-            e0 = r0 * c + r1 * s
-            e1 = r1 * c - r0 * s
+            e0 = fma(r1, s, r0 * c)
+            e1 = fma(r1, c, -(r0 * s))
             for cc in range(3):
-                w[rrow + 9 + 3 * r + cc] = e0 * pf[st + cc] + e1 * pf[st + 4 + cc] + r2 * pf[st + 8 + cc]
-        px, py, pz = (px + w[rrow] * lx + w[rrow + 1] * ly + w[rrow + 2] * sz,
-                      py + w[rrow + 3] * lx + w[rrow + 4] * ly + w[rrow + 5] * sz,
-                      pz + w[rrow + 6] * lx + w[rrow + 7] * ly + w[rrow + 8] * sz)
+                w[rrow + 9 + 3 * r + cc] = _dot(e0, e1, r2, pf[st + cc], pf[st + 4 + cc], pf[st + 8 + cc])
+        px, py, pz = (fma(w[rrow + 2], sz, fma(w[rrow + 1], ly, fma(w[rrow], lx, px))),
+                      fma(w[rrow + 5], sz, fma(w[rrow + 4], ly, fma(w[rrow + 3], lx, py))),
+                      fma(w[rrow + 8], sz, fma(w[rrow + 7], ly, fma(w[rrow + 6], lx, pz))))
         for r in range(9):
             w[rrow + r] = w[rrow + 9 + r]
         cx, cy, cz = pf[com + 3 * i], pf[com + 3 * i + 1], pf[com + 3 * i + 2]
-        w[pcr + 3 * i] = px + w[rrow] * cx + w[rrow + 1] * cy + w[rrow + 2] * cz
-        w[pcr + 3 * i + 1] = py + w[rrow + 3] * cx + w[rrow + 4] * cy + w[rrow + 5] * cz
-        w[pcr + 3 * i + 2] = pz + w[rrow + 6] * cx + w[rrow + 7] * cy + w[rrow + 8] * cz
+        w[pcr + 3 * i] = fma(w[rrow + 2], cz, fma(w[rrow + 1], cy, fma(w[rrow], cx, px)))
+        w[pcr + 3 * i + 1] = fma(w[rrow + 5], cz, fma(w[rrow + 4], cy, fma(w[rrow + 3], cx, py)))
+        w[pcr + 3 * i + 2] = fma(w[rrow + 8], cz, fma(w[rrow + 7], cy, fma(w[rrow + 6], cx, pz)))
         ib = inertia + 9 * i
-        for r in range(3):  # R I into the scratch rows, then R I R^T
+        for r in range(3):  # R I into the scratch rows, then R I R^T (symmetric: its upper triangle)
             for cc in range(3):
-                w[rrow + 9 + 3 * r + cc] = (w[rrow + 3 * r] * pf[ib + cc] + w[rrow + 3 * r + 1] * pf[ib + 3 + cc]
-                                            + w[rrow + 3 * r + 2] * pf[ib + 6 + cc])
+                w[rrow + 9 + 3 * r + cc] = _dot(w[rrow + 3 * r], w[rrow + 3 * r + 1], w[rrow + 3 * r + 2],
+                                                pf[ib + cc], pf[ib + 3 + cc], pf[ib + 6 + cc])
         for r in range(3):
-            for cc in range(3):
-                w[iwr + 9 * i + 3 * r + cc] = (w[rrow + 9 + 3 * r] * w[rrow + 3 * cc]
-                                               + w[rrow + 9 + 3 * r + 1] * w[rrow + 3 * cc + 1]
-                                               + w[rrow + 9 + 3 * r + 2] * w[rrow + 3 * cc + 2])
+            for cc in range(r, 3):
+                v = _dot(w[rrow + 9 + 3 * r], w[rrow + 9 + 3 * r + 1], w[rrow + 9 + 3 * r + 2],
+                         w[rrow + 3 * cc], w[rrow + 3 * cc + 1], w[rrow + 3 * cc + 2])
+                w[iwr + 9 * i + 3 * r + cc] = v
+                w[iwr + 9 * i + 3 * cc + r] = v
     w[orow + 3 * n], w[orow + 3 * n + 1], w[orow + 3 * n + 2] = px, py, pz
 
     # D by composite rigid bodies, O(n^2): the links j..n-1 as one body (mass cm, first moment
@@ -134,34 +141,37 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
         ox, oy, oz = w[orow + 3 * j], w[orow + 3 * j + 1], w[orow + 3 * j + 2]
         if j < n - 1:  # the composite's inertia and first moment moved from o_{j+1} to o_j
             dx, dy, dz = w[orow + 3 * j + 3] - ox, w[orow + 3 * j + 4] - oy, w[orow + 3 * j + 5] - oz
-            hd2 = 2.0 * (chx * dx + chy * dy + chz * dz)
-            j00 += cm * (dy * dy + dz * dz) + hd2 - 2.0 * chx * dx
-            j11 += cm * (dx * dx + dz * dz) + hd2 - 2.0 * chy * dy
-            j22 += cm * (dx * dx + dy * dy) + hd2 - 2.0 * chz * dz
-            j01 -= cm * dx * dy + chx * dy + dx * chy
-            j02 -= cm * dx * dz + chx * dz + dx * chz
-            j12 -= cm * dy * dz + chy * dz + dy * chz
-            chx, chy, chz = chx + cm * dx, chy + cm * dy, chz + cm * dz
+            hd2 = 2.0 * _dot(chx, chy, chz, dx, dy, dz)
+            xx, yy = dx * dx, dy * dy
+            j00 += fma(-2.0 * chx, dx, fma(cm, fma(dz, dz, yy), hd2))
+            j11 += fma(-2.0 * chy, dy, fma(cm, fma(dz, dz, xx), hd2))
+            j22 += fma(-2.0 * chz, dz, fma(cm, fma(dy, dy, xx), hd2))
+            cdx, cdy = cm * dx, cm * dy
+            j01 -= fma(dx, chy, fma(chx, dy, cdx * dy))
+            j02 -= fma(dx, chz, fma(chx, dz, cdx * dz))
+            j12 -= fma(dy, chz, fma(chy, dz, cdy * dz))
+            chx, chy, chz = chx + cdx, chy + cdy, fma(cm, dz, chz)
         mi = pf[a + 17 * n + j]  # link j, its COM at r from o_j
         rx, ry, rz = w[pcr + 3 * j] - ox, w[pcr + 3 * j + 1] - oy, w[pcr + 3 * j + 2] - oz
         ib = iwr + 9 * j
-        j00 += w[ib] + mi * (ry * ry + rz * rz)
-        j11 += w[ib + 4] + mi * (rx * rx + rz * rz)
-        j22 += w[ib + 8] + mi * (rx * rx + ry * ry)
-        j01 += w[ib + 1] - mi * rx * ry
-        j02 += w[ib + 2] - mi * rx * rz
-        j12 += w[ib + 5] - mi * ry * rz
-        chx, chy, chz = chx + mi * rx, chy + mi * ry, chz + mi * rz
+        mx, my = mi * rx, mi * ry
+        j00 += fma(mi, fma(rz, rz, ry * ry), w[ib])
+        j11 += fma(mi, fma(rz, rz, rx * rx), w[ib + 4])
+        j22 += fma(mi, fma(ry, ry, rx * rx), w[ib + 8])
+        j01 += fma(-mx, ry, w[ib + 1])
+        j02 += fma(-mx, rz, w[ib + 2])
+        j12 += fma(-my, rz, w[ib + 5])
+        chx, chy, chz = chx + mx, chy + my, fma(mi, rz, chz)
         cm += mi
         zx, zy, zz = w[zr + 3 * j], w[zr + 3 * j + 1], w[zr + 3 * j + 2]
-        lx = j00 * zx + j01 * zy + j02 * zz
-        ly = j01 * zx + j11 * zy + j12 * zz
-        lz = j02 * zx + j12 * zy + j22 * zz
+        lx = _dot(j00, j01, j02, zx, zy, zz)
+        ly = _dot(j01, j11, j12, zx, zy, zz)
+        lz = _dot(j02, j12, j22, zx, zy, zz)
         px, py, pz = _cross(zx, zy, zz, chx, chy, chz)
-        w[mo + n * j + j] = zx * lx + zy * ly + zz * lz
+        w[mo + n * j + j] = _dot(zx, zy, zz, lx, ly, lz)
         for k in range(j):
             tx, ty, tz = _cross(ox - w[orow + 3 * k], oy - w[orow + 3 * k + 1], oz - w[orow + 3 * k + 2], px, py, pz)
-            d = w[zr + 3 * k] * (lx + tx) + w[zr + 3 * k + 1] * (ly + ty) + w[zr + 3 * k + 2] * (lz + tz)
+            d = _dot(w[zr + 3 * k], w[zr + 3 * k + 1], w[zr + 3 * k + 2], lx + tx, ly + ty, lz + tz)
             w[mo + n * k + j] = d
             w[mo + n * j + k] = d
 
@@ -192,13 +202,13 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
         mi = pf[a + 17 * n + i]
         fx, fy, fz = mi * (ax + t1[0] + t3[0]), mi * (ay + t1[1] + t3[1]), mi * (az + t1[2] + t3[2])
         ib = iwr + 9 * i
-        g1 = _cross(wx, wy, wz, w[ib] * wx + w[ib + 1] * wy + w[ib + 2] * wz,
-                    w[ib + 3] * wx + w[ib + 4] * wy + w[ib + 5] * wz, w[ib + 6] * wx + w[ib + 7] * wy + w[ib + 8] * wz)
+        g1 = _cross(wx, wy, wz, _dot(w[ib], w[ib + 1], w[ib + 2], wx, wy, wz),
+                    _dot(w[ib + 3], w[ib + 4], w[ib + 5], wx, wy, wz), _dot(w[ib + 6], w[ib + 7], w[ib + 8], wx, wy, wz))
         g2 = _cross(rcx, rcy, rcz, fx, fy, fz)
         w[fr + 3 * i], w[fr + 3 * i + 1], w[fr + 3 * i + 2] = fx, fy, fz
-        w[mr + 3 * i] = w[ib] * dwx + w[ib + 1] * dwy + w[ib + 2] * dwz + g1[0] + g2[0]
-        w[mr + 3 * i + 1] = w[ib + 3] * dwx + w[ib + 4] * dwy + w[ib + 5] * dwz + g1[1] + g2[1]
-        w[mr + 3 * i + 2] = w[ib + 6] * dwx + w[ib + 7] * dwy + w[ib + 8] * dwz + g1[2] + g2[2]
+        w[mr + 3 * i] = _dot(w[ib], w[ib + 1], w[ib + 2], dwx, dwy, dwz) + g1[0] + g2[0]
+        w[mr + 3 * i + 1] = _dot(w[ib + 3], w[ib + 4], w[ib + 5], dwx, dwy, dwz) + g1[1] + g2[1]
+        w[mr + 3 * i + 2] = _dot(w[ib + 6], w[ib + 7], w[ib + 8], dwx, dwy, dwz) + g1[2] + g2[2]
     fox = foy = foz = 0.0
     nox = noy = noz = 0.0
     for i in range(n - 1, -1, -1):
@@ -208,7 +218,7 @@ def mass_bias_flat(pf, a, n, x, qo, dqo, w, ks, mo, ho):
             nox, noy, noz = nox + t1[0], noy + t1[1], noz + t1[2]
         fox, foy, foz = w[fr + 3 * i] + fox, w[fr + 3 * i + 1] + foy, w[fr + 3 * i + 2] + foz
         nox, noy, noz = w[mr + 3 * i] + nox, w[mr + 3 * i + 1] + noy, w[mr + 3 * i + 2] + noz
-        w[ho + i] = w[zr + 3 * i] * nox + w[zr + 3 * i + 1] * noy + w[zr + 3 * i + 2] * noz
+        w[ho + i] = _dot(w[zr + 3 * i], w[zr + 3 * i + 1], w[zr + 3 * i + 2], nox, noy, noz)
 
 
 @njit(cache=True, error_model="numpy")

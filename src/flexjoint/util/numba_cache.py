@@ -233,8 +233,11 @@ def source_stamp(package_dir: str | os.PathLike = PACKAGE_DIR) -> str:
 
 @functools.lru_cache(maxsize=None)
 def _process_stamp(package_dir: Path) -> str:
-    # once per process: the stamp of the sources this process imported (see module docstring)
-    return source_stamp(package_dir)
+    # once per process: the stamp of the sources this process imported (see module docstring),
+    # and whether multiply-adds are fused (FLEXJOINT_FMA can change it without a source edit)
+    from .fma import FUSED
+
+    return source_stamp(package_dir) + ("+fma" if FUSED else "")
 
 
 def _in_package(py_file: str) -> bool:

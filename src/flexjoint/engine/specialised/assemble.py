@@ -24,9 +24,10 @@ from ...control.base import Measurement, Sum
 from ...control.law import CompiledPart, law_identity
 from ...model.kernels import arm_block, pack_arm
 from ...model.arm import ELECTRIC, FRICTION
+from ...util.fma import FUSED
 from .context import ClosedFormDynamics, GeneralDynamics, TracedModel, Workspace
 from .layout import Layout
-from .trace import Sym, Traced, TraceError, Tracer, locate, traced_array, tracing
+from .trace import Sym, Traced, TraceError, Tracer, locate, traced_array, tracing, unit
 
 DRIVE = ("r", "J", "B", "K")
 
@@ -267,7 +268,8 @@ def _call(law, *args):
     if owner is not None and not isinstance(owner, type):
         law = types.MethodType(law.__func__, _ClassView(type(owner)))
     try:
-        return law(*args)
+        with unit():  # a component of its own (Tracer.unit)
+            return law(*args)
     except TraceError as exc:
         if exc.where:
             raise
@@ -297,7 +299,8 @@ class _RefInputs:
 
 
 def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=None,
-               reference_inputs: bool = False, disturbance_inputs: bool = False, switches: bool = True) -> dict:
+               reference_inputs: bool = False, disturbance_inputs: bool = False, switches: bool = True,
+               fused: bool = FUSED) -> dict:
     """The right-hand side of plan ``p`` in sections of statement lines, for ``variant``
     ``"general"`` (kernel calls) or ``"specialised"`` (closed-form dynamics):
 
@@ -313,11 +316,13 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
     values (the orders read, at least q_ref and q_ref'; ``ref_orders`` their count); with
     ``disturbance_inputs`` the plant adds ``phi_in[i]`` to the link-side disturbance. With
     ``switches`` (the default) the laws' switched-off terms fold away (:meth:`Plan.switch_pattern`);
-    without, every switch stays a parameter (an exported law keeps all its terms).
+    without, every switch stays a parameter (an exported law keeps all its terms). With ``fused``
+    (the default where the processor has it, :data:`flexjoint.util.fma.FUSED`), multiply-adds are
+    fused (:func:`.trace.add`).
     """
     n, layout = p.n, p.layout
     switched = dict(p.switch_pattern(pf)) if switches else {}
-    tr = Tracer(layout.size)
+    tr = Tracer(layout.size, fused)
     ws = Workspace(n)
     if dynamics is not None:
         provider = dynamics(tr, n)
@@ -344,7 +349,7 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
         y = x
         if p.noisy:
             noise = [traced_array([f"noise[row, {k * n + i}]" for i in range(n)]) for k in range(4)]
-            y = Measurement(*(measurement_law(a, b) for a, b in zip(x[:4], noise)), x.i)  # currents exact
+            y = Measurement(*(_call(measurement_law, a, b) for a, b in zip(x[:4], noise)), x.i)  # currents exact
         ref = _RefInputs(n) if reference_inputs else _Ref(p.reference.law, t, _namespace(layout, "reference."), n)
         u = np.zeros(n, dtype=object).view(Traced)
         for j, (cp, model) in enumerate(zip(p.parts, p.part_models)):
@@ -359,7 +364,7 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
             u = uj if cp.wraps else u + uj
             for k, v in enumerate(np.asarray(dz, dtype=object).ravel()):
                 tr.assign(f"ds[{nx + p.cuts[j] + k}]", v)
-        u = saturation_law(u, _namespace(layout, "saturation."))
+        u = _call(saturation_law, u, _namespace(layout, "saturation."))
         for i in range(n):
             tr.assign(f"u{i}", u[i])
 
@@ -379,7 +384,7 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
                                              dtype=object), (n,))
         if disturbance_inputs:
             phi = phi + traced_array([f"phi_in[{i}]" for i in range(n)])
-        derivs = plant_law(x, traced_array([f"u{i}" for i in range(n)]), phi, plant_model)
+        derivs = _call(plant_law, x, traced_array([f"u{i}" for i in range(n)]), phi, plant_model)
         for k, group in enumerate(derivs):
             for i in range(n):
                 tr.assign(f"ds[{k * n + i}]", group[i])
@@ -406,15 +411,15 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
             from ...model.plant import current_law
 
             state = traced_array([f"s[{4 * n + i}]" for i in range(n)]) if nx > 4 * n else None
-            current = current_law(state, traced_array([f"uu{i}" for i in range(n)]),
-                                  traced_array([f"s[{3 * n + i}]" for i in range(n)]), plant_model.electric)
+            current = _call(current_law, state, traced_array([f"uu{i}" for i in range(n)]),
+                            traced_array([f"s[{3 * n + i}]" for i in range(n)]), plant_model.electric)
             for i in range(n):
                 tr.assign(f"c0_{i}", current[i])
         tr.section("spring_out")  # the link-side joint torques for the recorder
         from ...model.plant import spring_law
 
-        spring = spring_law(traced_array([f"s[{2 * n + i}]" for i in range(n)]),
-                            traced_array([f"s[{i}]" for i in range(n)]), plant_model)
+        spring = _call(spring_law, traced_array([f"s[{2 * n + i}]" for i in range(n)]),
+                       traced_array([f"s[{i}]" for i in range(n)]), plant_model)
         for i in range(n):
             tr.assign(f"k0_{i}", spring[i])
     return {**tr.sections, "setup": tr.setup, "extended": tr.end, "size": layout.size, "n": n, "nx": p.plant_size,

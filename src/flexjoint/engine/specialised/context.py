@@ -26,7 +26,7 @@ import numpy as np
 from ...model.kernels import offset_slot
 from ...model.arm import ELECTRIC, FRICTION
 from .rhs import text
-from .trace import Sym, Traced, TraceError, Tracer, atom, sqrt, traced_array
+from .trace import Sym, Traced, TraceError, Tracer, atom, sqrt, traced_array, unit
 
 
 class NotSpecialisable(TraceError):
@@ -205,19 +205,25 @@ class TracedModel:
 
     def mass_bias(self, q, dq):
         """(D(q), h(q, q') = C q' + G), eq. (1)."""
-        return self._dyn.mass_bias(self._arm, q, dq)
+        with unit():
+            return self._dyn.mass_bias(self._arm, q, dq)
 
     def mass_matrix(self, q):
-        return self._dyn.mass_bias(self._arm, q, None)[0]
+        with unit():
+            return self._dyn.mass_bias(self._arm, q, None)[0]
 
     def bias(self, q, dq):
-        return self._dyn.mass_bias(self._arm, q, dq)[1]
+        with unit():
+            return self._dyn.mass_bias(self._arm, q, dq)[1]
 
     def gravity(self, q):
-        return self._dyn.mass_bias(self._arm, q, None)[1]
+        with unit():
+            return self._dyn.mass_bias(self._arm, q, None)[1]
 
     def solve(self, a, b):
-        return cholesky_solve(a, b)
+        with unit():
+            return cholesky_solve(a, b)
 
     def inverse_dynamics_jet(self, qj, dqj, ddqj):
-        return self._dyn.jet(self._arm, [qj, dqj, ddqj])
+        with unit():
+            return self._dyn.jet(self._arm, [qj, dqj, ddqj])

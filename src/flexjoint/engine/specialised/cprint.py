@@ -234,6 +234,8 @@ class CPrinter:
                 raise PrintError(f"math.{fn.attr} has no C form")
             return f"{MATH[fn.attr]}({', '.join(self.expr(a) for a in args)})"
         if isinstance(fn, ast.Name):
+            if fn.id == "fma" and len(args) == 3:  # flexjoint.util.fma: rounded once, as C99's
+                return f"fma({', '.join(self.expr(a) for a in args)})"
             if fn.id == "abs" and len(args) == 1:
                 return f"fabs({self.expr(args[0])})"
             if fn.id in ("min", "max") and len(args) == 2:

@@ -22,13 +22,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from ...model import jets
+from ...model import kernels
 from ...model.kernels import mass_bias_flat, workspace_size
 from .context import _names
-from .trace import Sym, Traced, call, sqrt
-
-
-def _cross(ax, ay, az, bx, by, bz):
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+from .trace import Sym, Traced, call, fma, sqrt
 
 
 _MATH = SimpleNamespace(cos=lambda x: call("cos", x), sin=lambda x: call("sin", x), sqrt=sqrt)
@@ -47,8 +44,12 @@ def _traceable(dispatcher, glob: dict):
     return types.FunctionType(fn.__code__, {**fn.__globals__, **glob}, fn.__name__, fn.__defaults__, fn.__closure__)
 
 
-def _kernel():
-    return _traceable(mass_bias_flat, {"math": _MATH, "_cross": _cross})
+def traceable_kernel():
+    """:func:`~flexjoint.model.kernels.mass_bias_flat` as Python on traced values (its helpers
+    and ``fma`` too: :func:`.trace.fma`, fused as the active tracer says)."""
+    glob = {"math": _MATH, "fma": fma}
+    helpers = {name: _traceable(getattr(kernels, name), glob) for name in ("_cross", "_dot")}
+    return _traceable(mass_bias_flat, {**glob, **helpers})
 
 
 def _jet_kernel():
@@ -68,7 +69,7 @@ class InlineKernel:
 
     def __init__(self, tracer, n: int, patterns: dict[int, tuple]):
         self.tracer, self.n, self.patterns = tracer, n, patterns
-        self._kernel = _kernel()
+        self._kernel = traceable_kernel()
         self._jets = None
 
     def _arm(self, arm_offset: int) -> np.ndarray:
@@ -88,7 +89,8 @@ class InlineKernel:
         x[n:] = list(dq) if dq is not None else [0.0] * n
         ws = int(workspace_size(n))
         w = np.full(ws + n * n + n, 0.0, dtype=object)
-        self._kernel(self._arm(arm_offset), 0, n, x, 0, n, w, 0, ws, ws + n * n)
+        with tr.frozen_while():  # as the numba kernel computes it (Tracer.frozen_while)
+            self._kernel(self._arm(arm_offset), 0, n, x, 0, n, w, 0, ws, ws + n * n)
         d = np.empty((n, n), dtype=object)
         for r in range(n):
             for c in range(n):
@@ -109,7 +111,9 @@ class InlineKernel:
         series = [np.array([[v for v in row] for row in jet], dtype=object) for jet in rows]
         if self._jets is None:
             self._jets = _jet_kernel()
-        return np.asarray(self._jets(*views, *series), dtype=object).view(Traced)
+        with self.tracer.frozen_while():
+            out = self._jets(*views, *series)
+        return np.asarray(out, dtype=object).view(Traced)
 
 
-__all__ = ["InlineKernel"]
+__all__ = ["InlineKernel", "traceable_kernel"]

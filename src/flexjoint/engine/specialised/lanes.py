@@ -22,6 +22,7 @@ import math
 import re
 
 from ..fused import ACC_E2PREV, ACC_HEAD, ACC_T0, ACC_TPREV, ACC_TRAP
+from ...util.fma import FUSED
 from .trace import CALLS
 
 LANES = 8
@@ -30,34 +31,54 @@ _EXP = re.compile(r"^(\w+) = math\.exp\((\w+)\)$")
 _NAME = re.compile(r"\b([A-Za-z_]\w*)\b")
 _KEYWORDS = {"if", "else", "and", "or", "not", "math", "min", "max", "abs", "inf", "pi", "sqrt", "cos", "sin", "exp",
              "t", "pf", "s", "ds", "u_given", "u_out", "noise", "row", "G", "l", "True", "False", "floor", "int",
-             "POW2"}
+             "POW2", "fma"}
 
 
 _TAYLOR = [1.0 / math.factorial(j) for j in range(14)]
 
 
-def _exp_lines(out: str, x: str) -> list[str]:
+def _exp_lines(out: str, x: str, fused: bool) -> list[str]:
     """``out = exp(x)`` for x <= 709 as arithmetic that vectorises: x = k ln2 + r (Cody-Waite,
     |r| <= ln2 / 2), exp(r) by its Taylor polynomial of degree 13 (truncation below 1e-17),
     times 2^k from the table POW2. Within 2 ulp of libm (tests/test_specialised.py); below -745
-    it gives 2^-1074 instead of 0, and NaN stays NaN."""
-    horner = repr(_TAYLOR[13])
-    for c in reversed(_TAYLOR[:13]):
-        horner = f"({horner}) * {out}_r + {c!r}"
+    it gives 2^-1074 instead of 0, and NaN stays NaN. ``fused``: Horner's steps and the
+    reduction as fused multiply-adds (:mod:`flexjoint.util.fma`)."""
+    r = f"{out}_r"
+    if fused:
+        poly = _estrin(out, r)
+    else:
+        poly = repr(_TAYLOR[13])
+        for c in reversed(_TAYLOR[:13]):
+            poly = f"({poly}) * {r} + {c!r}"
+    reduce = (f"{r} = fma({out}_k, -1.9082149292705877e-10, fma({out}_k, -0.6931471803691238, {out}_x))" if fused
+              else f"{r} = ({out}_x - {out}_k * 0.6931471803691238) - {out}_k * 1.9082149292705877e-10")
     return [f"{out}_x = max({x}, -745.0)",
             f"{out}_k = math.floor({out}_x * 1.4426950408889634 + 0.5)",
             f"{out}_k = {out}_k if {out}_k >= -1074.0 else -1074.0",  # NaN too: the index stays in the table
             f"{out}_k = {out}_k if {out}_k <= 1023.0 else 1023.0",
-            f"{out}_r = ({out}_x - {out}_k * 0.6931471803691238) - {out}_k * 1.9082149292705877e-10",
-            f"{out} = ({horner}) * POW2[int({out}_k) + 1074]"]
+            reduce,
+            *([f"{out}_r2 = {r} * {r}", f"{out}_r4 = {out}_r2 * {out}_r2", f"{out}_r8 = {out}_r4 * {out}_r4"]
+              if fused else []),
+            f"{out} = ({poly}) * POW2[int({out}_k) + 1074]"]
 
 
-def vector_exp(lines: list[str]) -> list[str]:
+def _estrin(out: str, r: str) -> str:
+    """The Taylor polynomial of :func:`_exp_lines` in Estrin's scheme with fused multiply-adds:
+    pairs c_2j + c_2j+1 r, then pairs of those times r^2, r^4, r^8: a chain of 5 operations
+    instead of Horner's 13, so the memberships' exps overlap in a run alone."""
+    terms = [f"fma({_TAYLOR[j + 1]!r}, {r}, {_TAYLOR[j]!r})" for j in range(0, 14, 2)]
+    for power in ("r2", "r4", "r8"):
+        terms = [f"fma({terms[j + 1]}, {out}_{power}, {terms[j]})" if j + 1 < len(terms) else terms[j]
+                 for j in range(0, len(terms), 2)]
+    return terms[0]
+
+
+def vector_exp(lines: list[str], fused: bool = FUSED) -> list[str]:
     """``lines`` with every ``name = math.exp(arg)`` replaced by :func:`_exp_lines`."""
     out = []
     for line in lines:
         m = _EXP.match(line)
-        out += _exp_lines(m.group(1), m.group(2)) if m else [line]
+        out += _exp_lines(m.group(1), m.group(2), fused) if m else [line]
     return out
 
 

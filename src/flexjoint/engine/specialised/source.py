@@ -39,6 +39,8 @@ def source(st: dict, description: str, stamp: str) -> str:
         '"""',
         "import math",
         "",
+        "from flexjoint.util.fma import fma",
+        "",
         "import numpy as np",
         "from numba import njit, prange",
         "",

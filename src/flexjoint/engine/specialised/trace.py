@@ -31,6 +31,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from ...util.fma import FUSED, exact_fma
+
 __all__ = ["Sym", "Traced", "TraceError", "Tracer", "atom", "literal", "traced_array", "tracing"]
 
 #: Functions emitted as a call on a line of their own (they do not vectorise in the lanes).
@@ -156,23 +158,51 @@ def _param(*xs) -> bool:
     return all(_is_num(x) or x.param for x in xs)
 
 
+def _negated(text: str) -> str:
+    return text[2:-1] if text.startswith("(-") and text.endswith(")") else f"(-{text})"
+
+
+def _product(x) -> tuple[str, str] | None:
+    """The operands of ``x`` if it is a product that a sum may fuse (see :func:`add`)."""
+    if not isinstance(x, Sym):
+        return None
+    return _tracer().product(x)
+
+
 def add(a, b):
+    """``a + b``; where the tracer fuses (:data:`flexjoint.util.fma.FUSED`) and ``a`` (else ``b``)
+    is a product ``x * y`` of the law's own statements, ``fma(x, y, b)``: one rounding. The
+    product stays a statement for its other readers (the printers drop it if it has none), so
+    the choice depends on the expression alone, and every compiled form and every export of
+    the law makes the same one."""
     if _is_num(a) and _is_num(b):
         return a + b
     if _is_num(a) and a == 0:
         return b
     if _is_num(b) and b == 0:
         return a
+    for x, c in ((a, b), (b, a)):
+        p = _product(x)
+        if p is not None:
+            return _emit(f"fma({p[0]}, {p[1]}, {atom(c)})", False)
     return _emit(f"({atom(a)} + {atom(b)})", _param(a, b))
 
 
 def sub(a, b):
+    """``a - b``, fused as :func:`add` fuses: ``fma(x, y, -b)`` or ``fma(-x, y, a)`` (negating an
+    operand is exact)."""
     if _is_num(a) and _is_num(b):
         return a - b
     if _is_num(b) and b == 0:
         return a
     if _is_num(a) and a == 0:
         return neg(b)
+    p = _product(a)
+    if p is not None:
+        return _emit(f"fma({p[0]}, {p[1]}, {_negated(atom(b))})", False)
+    p = _product(b)
+    if p is not None:
+        return _emit(f"fma({_negated(p[0])}, {p[1]}, {atom(a)})", False)
     return _emit(f"({atom(a)} - {atom(b)})", _param(a, b))
 
 
@@ -187,7 +217,28 @@ def mul(a, b):
                 return y
             if x == -1:
                 return neg(y)
-    return _emit(f"({atom(a)} * {atom(b)})", _param(a, b))
+    out = _emit(f"({atom(a)} * {atom(b)})", _param(a, b))
+    _tracer().record_product(out, atom(a), atom(b))
+    return out
+
+
+def fma(a, b, c):
+    """``a * b + c`` rounded once (:mod:`flexjoint.util.fma`; unfused, the two operations)."""
+    if not _tracer().fused:
+        return add(mul(a, b), c)
+    if _is_num(a) and _is_num(b) and _is_num(c):
+        return exact_fma(a, b, c)
+    for x, y in ((a, b), (b, a)):
+        if _is_num(x):
+            if x == 0:
+                return c
+            if x == 1:
+                return add(y, c)
+            if x == -1:
+                return sub(c, y)
+    if _is_num(c) and c == 0:
+        return mul(a, b)
+    return _emit(f"fma({atom(a)}, {atom(b)}, {atom(c)})", _param(a, b, c))
 
 
 def div(a, b):
@@ -444,8 +495,12 @@ class Tracer:
     #: separate functions: a value is reused only within its own section, or from this one).
     COMMON = "state"
 
-    def __init__(self, first_slot: int):
+    def __init__(self, first_slot: int, fused: bool = FUSED):
         self.first_slot = first_slot
+        self.fused = fused
+        self._frozen = 0  # inside frozen_while: statements as written, seen by no law
+        self._products: dict[tuple[int, str], tuple[str, str]] = {}  # (unit, name) -> (x, y) of x * y
+        self._unit = self._units = 0
         self.slots = 0
         self.setup: list[str] = []
         self.sections: dict[str, list[str]] = {}
@@ -478,7 +533,10 @@ class Tracer:
         """The value of ``expr``: an earlier identical one where it is in scope (common
         subexpressions are computed once), else a new statement (hoisted if ``param``)."""
         scope = "setup" if param else self.name
-        for key in ((scope, expr), (self.COMMON, expr)):
+        common = self.COMMON
+        if self._frozen and not param:
+            scope, common = scope + "#frozen", common + "#frozen"
+        for key in ((scope, expr), (common, expr)):
             if key in self._seen:
                 return self._seen[key]
         if param:
@@ -491,6 +549,43 @@ class Tracer:
             sym = Sym(name, False, boolean)
         self._seen[(scope, expr)] = sym
         return sym
+
+    @contextmanager
+    def frozen_while(self):
+        """Inside, statements are traced as written (sums of products are not fused) and are a
+        scope of their own: a dynamics kernel traced into general C code (:mod:`.inline`), so
+        that it computes what its numba twin computes, with the multiply-adds its source spells
+        out, and the laws' statements do not depend on whether the kernel is traced or called."""
+        self._frozen += 1
+        try:
+            yield
+        finally:
+            self._frozen -= 1
+
+    @contextmanager
+    def unit(self):
+        """Inside, the statements are one component's: a law, the reference, the model, the
+        plant. A sum fuses only a product its own component formed (:func:`add`), so a law's
+        statements are the same whether its inputs are traced values (the compiled loop) or
+        inputs (an exported function, which gets the reference as numbers)."""
+        saved = self._unit
+        self._units += 1
+        self._unit = self._units
+        try:
+            yield
+        finally:
+            self._unit = saved
+
+    def record_product(self, sym, x: str, y: str) -> None:
+        if self.fused and not self._frozen and isinstance(sym, Sym) and not sym.param:
+            self._products[(self._unit, sym.name)] = (x, y)
+
+    def product(self, sym: Sym) -> tuple[str, str] | None:
+        """(x, y) of a product ``sym = x * y`` that a sum here may fuse: one this component
+        formed, where the tracer fuses, outside a kernel."""
+        if not self.fused or self._frozen:
+            return None
+        return self._products.get((self._unit, sym.name))
 
     def reciprocal(self, b: Sym) -> Sym:
         if b.name not in self._recips:
@@ -511,6 +606,11 @@ class Tracer:
 
     def raw(self, lines: list[str]) -> None:
         self.lines.extend(lines)
+
+
+def unit():
+    """``with unit():`` the statements traced inside are one component's (:meth:`Tracer.unit`)."""
+    return _tracer().unit()
 
 
 @contextmanager
