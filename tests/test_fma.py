@@ -117,3 +117,45 @@ def test_traced_fma_folds_literals_as_the_two_operations_would(fused):
         out = traced_fma(a, 2.0, c)
     assert tr.sections["ctrl"][-1].endswith("fma(a, 2.0, c)" if fused else "(v1 + c)")
     assert isinstance(out, Sym)
+
+
+_UNFUSED_RUN = """
+import sys, numpy as np
+from flexjoint import load_scenario, simulate
+from flexjoint.util.fma import FUSED
+out = {"fused": np.array(FUSED)}
+for name, t in (("paper-sim1", 0.3), ("panda-elastic", 0.02)):
+    r = simulate(load_scenario(name, {"simulation.t_final": t}), warn=False)
+    out[name] = r.x
+    out[name + " code"] = np.array(r.meta["code"])
+np.savez(sys.argv[1], **out)
+"""
+
+
+@pytest.mark.slow
+def test_without_fma_the_compiled_code_is_the_plain_one_and_agrees_to_rounding(tmp_path):
+    """FLEXJOINT_FMA=0 (a processor without the instruction takes this path): no fma in the
+    generated C, and the runs equal the fused ones to rounding (closed-form and general code)."""
+    import os
+    import subprocess
+    import sys
+
+    from flexjoint import load_scenario, simulate
+
+    env = {**os.environ, "FLEXJOINT_FMA": "0", "FLEXJOINT_CACHE_DIR": str(tmp_path / "cache"),
+           "FLEXJOINT_BACKEND": "c"}
+    subprocess.run([sys.executable, "-c", _UNFUSED_RUN, str(tmp_path / "plain.npz")], env=env, check=True,
+                   capture_output=True, timeout=600)
+    plain = np.load(tmp_path / "plain.npz")
+    assert not plain["fused"]
+    sources = list((tmp_path / "cache").rglob("*.c"))
+    assert sources and not any("fma(" in p.read_text() for p in sources)
+    for name, t in (("paper-sim1", 0.3), ("panda-elastic", 0.02)):
+        run = simulate(load_scenario(name, {"simulation.t_final": t}), warn=False)
+        assert str(plain[name + " code"]) == run.meta["code"]
+        scale = np.abs(run.x).max(axis=0) + 1e-12
+        # measured 4e-14 (paper-sim1) and 1e-10 (Panda); a fast move amplifies roundings more
+        # (paper-sim1 with its move shortened to 0.3 s: 6 % of a state's peak after 0.3 s)
+        assert (np.abs(plain[name] - run.x) / scale).max() <= 1e-8, name
+        if FUSED:
+            assert not np.array_equal(plain[name], run.x)  # the fused code is another rounding

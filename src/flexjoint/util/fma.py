@@ -20,7 +20,7 @@ from fractions import Fraction
 from numba import types
 from numba.core.extending import intrinsic, overload
 
-__all__ = ["FUSED", "fma", "exact_fma"]
+__all__ = ["FUSED", "fma", "exact_fma", "llvm_fma"]
 
 
 def _host_has_fma() -> bool:
@@ -71,7 +71,9 @@ def fma(a, b, c):
 
 
 @intrinsic
-def _llvm_fma(typingctx, a, b, c):
+def llvm_fma(typingctx, a, b, c):
+    """fma in numba code alone: LLVM's ``llvm.fma``, typed and inlined without the overload of
+    :func:`fma` (a generated module has a thousand calls, which typing then makes 25 % slower)."""
     sig = types.float64(types.float64, types.float64, types.float64)
 
     def codegen(context, builder, signature, args):
@@ -83,5 +85,5 @@ def _llvm_fma(typingctx, a, b, c):
 @overload(fma)
 def _fma_jit(a, b, c):
     if FUSED:
-        return lambda a, b, c: _llvm_fma(a, b, c)
+        return lambda a, b, c: llvm_fma(a, b, c)
     return lambda a, b, c: a * b + c

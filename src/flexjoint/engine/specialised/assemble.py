@@ -12,6 +12,7 @@ right-hand side and by :mod:`.lanes` over SIMD lanes.
 from __future__ import annotations
 
 import inspect
+import re
 import types
 from dataclasses import dataclass
 from functools import cached_property
@@ -298,6 +299,27 @@ class _RefInputs:
     d4q = property(lambda self: self.order(4))
 
 
+_VALUE = re.compile(r"^(v\d+) = ")
+_READ = re.compile(r"\bv\d+\b")
+
+
+def _without_unread(sections: dict[str, list[str]]) -> dict[str, list[str]]:
+    """``sections`` without the values nothing reads: the products whose every reader fused them
+    (:func:`.trace.add`). Repeated until none is left, as a dropped statement frees its operands."""
+    while True:
+        reads: dict[str, int] = {}
+        for lines in sections.values():
+            for line in lines:
+                for name in _READ.findall(line.split(" = ", 1)[1] if _VALUE.match(line) else line):
+                    reads[name] = reads.get(name, 0) + 1
+        dead = {m.group(1) for lines in sections.values() for m in map(_VALUE.match, lines)
+                if m and m.group(1) not in reads}
+        if not dead:
+            return sections
+        sections = {k: [ln for ln in lines if not ((m := _VALUE.match(ln)) and m.group(1) in dead)]
+                    for k, lines in sections.items()}
+
+
 def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=None,
                reference_inputs: bool = False, disturbance_inputs: bool = False, switches: bool = True,
                fused: bool = FUSED) -> dict:
@@ -422,6 +444,6 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
                        traced_array([f"s[{i}]" for i in range(n)]), plant_model)
         for i in range(n):
             tr.assign(f"k0_{i}", spring[i])
-    return {**tr.sections, "setup": tr.setup, "extended": tr.end, "size": layout.size, "n": n, "nx": p.plant_size,
+    return {**_without_unread(tr.sections), "setup": tr.setup, "extended": tr.end, "size": layout.size, "n": n, "nx": p.plant_size,
             "m": p.state_size, "wsize": ws.size, "w_ref": ws.ref_out, "w_cur": ws.cur_out, "w_spring": ws.spring_out,
             "electric": plant_model.electric is not None, "general": variant != "specialised", "ref_orders": orders}

@@ -39,7 +39,7 @@ def source(st: dict, description: str, stamp: str) -> str:
         '"""',
         "import math",
         "",
-        "from flexjoint.util.fma import fma",
+        "from flexjoint.util.fma import llvm_fma as fma",
         "",
         "import numpy as np",
         "from numba import njit, prange",
