@@ -159,8 +159,7 @@ def _cos_sin(angle: float) -> tuple[float, float]:
     """cos and sin of an angle; a whole number of quarter turns as written in a file (pi/2 to
     the digits given, within 1e-12 rad) gives exact zeros and ones, not cos(pi/2) = 6e-17, so
     that the compiled dynamics drop the products with them (their exact zeros fold away)."""
-    turns = angle / (0.5 * math.pi)
-    k = round(turns)
+    k = round(angle / (0.5 * math.pi))
     if abs(angle - k * 0.5 * math.pi) <= 1e-12:
         return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[k % 4]
     return math.cos(angle), math.sin(angle)

@@ -25,7 +25,6 @@ from ...control.base import Measurement, Sum
 from ...control.law import CompiledPart, law_identity
 from ...model.kernels import arm_block, pack_arm
 from ...model.arm import ELECTRIC, FRICTION
-from ...util.fma import FUSED
 from .context import ClosedFormDynamics, GeneralDynamics, TracedModel, Workspace
 from .layout import Layout
 from .trace import Sym, Traced, TraceError, Tracer, locate, traced_array, tracing, unit
@@ -321,8 +320,7 @@ def _without_unread(sections: dict[str, list[str]]) -> dict[str, list[str]]:
 
 
 def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=None,
-               reference_inputs: bool = False, disturbance_inputs: bool = False, switches: bool = True,
-               fused: bool = FUSED) -> dict:
+               reference_inputs: bool = False, disturbance_inputs: bool = False, switches: bool = True) -> dict:
     """The right-hand side of plan ``p`` in sections of statement lines, for ``variant``
     ``"general"`` (kernel calls) or ``"specialised"`` (closed-form dynamics):
 
@@ -338,13 +336,13 @@ def statements(p: Plan, variant: str, pf: np.ndarray | None = None, *, dynamics=
     values (the orders read, at least q_ref and q_ref'; ``ref_orders`` their count); with
     ``disturbance_inputs`` the plant adds ``phi_in[i]`` to the link-side disturbance. With
     ``switches`` (the default) the laws' switched-off terms fold away (:meth:`Plan.switch_pattern`);
-    without, every switch stays a parameter (an exported law keeps all its terms). With ``fused``
-    (the default where the processor has it, :data:`flexjoint.util.fma.FUSED`), multiply-adds are
-    fused (:func:`.trace.add`).
+    without, every switch stays a parameter (an exported law keeps all its terms). Multiply-adds
+    are fused where the processor has the instruction (:data:`flexjoint.util.fma.FUSED`,
+    :func:`.trace.add`).
     """
     n, layout = p.n, p.layout
     switched = dict(p.switch_pattern(pf)) if switches else {}
-    tr = Tracer(layout.size, fused)
+    tr = Tracer(layout.size)
     ws = Workspace(n)
     if dynamics is not None:
         provider = dynamics(tr, n)

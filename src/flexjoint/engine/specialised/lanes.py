@@ -73,12 +73,13 @@ def _estrin(out: str, r: str) -> str:
     return terms[0]
 
 
-def vector_exp(lines: list[str], fused: bool = FUSED) -> list[str]:
-    """``lines`` with every ``name = math.exp(arg)`` replaced by :func:`_exp_lines`."""
+def vector_exp(lines: list[str]) -> list[str]:
+    """``lines`` with every ``name = math.exp(arg)`` replaced by :func:`_exp_lines`, fused where
+    the tracer fuses (:data:`flexjoint.util.fma.FUSED`)."""
     out = []
     for line in lines:
         m = _EXP.match(line)
-        out += _exp_lines(m.group(1), m.group(2), fused) if m else [line]
+        out += _exp_lines(m.group(1), m.group(2), FUSED) if m else [line]
     return out
 
 
