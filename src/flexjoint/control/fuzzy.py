@@ -26,8 +26,8 @@ def mu_p(x: np.ndarray) -> np.ndarray:
 
     The extraction prints (x + 1) in the third piece; only (x - 1) is continuous (docs/paper-notes.md).
     """
-    xc = np.clip(x, 0.0, 1.0)
-    return np.where(xc <= 0.5, 2.0 * xc**2, 1.0 - 2.0 * (xc - 1.0) ** 2)
+    xc = np.minimum(np.maximum(x, 0.0), 1.0)
+    return np.where(xc <= 0.5, 2.0 * (xc * xc), 1.0 - 2.0 * ((xc - 1.0) * (xc - 1.0)))
 
 
 def mu_n(x: np.ndarray) -> np.ndarray:
@@ -44,7 +44,10 @@ def mu_z(x: np.ndarray, sigma: float = SIGMA_Z) -> np.ndarray:
 def memberships(x: np.ndarray, sigma: float = SIGMA_Z) -> np.ndarray:
     """Grades of (P, Z, N), shape ``x.shape + (3,)``."""
     x = np.asarray(x, dtype=float)
-    return np.stack((mu_p(x), mu_z(x, sigma), mu_n(x)), axis=-1)
+    grades = np.empty(x.shape + (3,))
+    p_n = mu_p(np.array((x, -x)))  # mu_N(x) = mu_P(-x): both in one pass
+    grades[..., 0], grades[..., 1], grades[..., 2] = p_n[0], mu_z(x, sigma), p_n[1]
+    return grades
 
 
 def basis(x1: np.ndarray, x2: np.ndarray, sigma: float = SIGMA_Z) -> np.ndarray:
@@ -53,8 +56,7 @@ def basis(x1: np.ndarray, x2: np.ndarray, sigma: float = SIGMA_Z) -> np.ndarray:
     psi_l = mu_Al(x1) mu_Bl(x2) / sum_l mu_Al(x1) mu_Bl(x2), rules in Table 1 order, so the
     output of eq. (24) is ``weights @ psi``. The psi_l sum to 1 (mu_Z > 0 everywhere).
     """
-    m1 = memberships(x1, sigma)
-    m2 = memberships(x2, sigma)
+    m1, m2 = memberships(np.array(np.broadcast_arrays(x1, x2)), sigma)  # both inputs in one pass
     w = (m1[..., :, None] * m2[..., None, :]).reshape(m1.shape[:-1] + (9,))
     return w / w.sum(axis=-1, keepdims=True)
 

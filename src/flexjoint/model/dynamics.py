@@ -82,27 +82,58 @@ def rigid_terms(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) ->
     return _mass_matrix(arm, kin), _coriolis_matrix(arm, kin, np.asarray(dq, dtype=float)), _gravity(arm, kin)
 
 
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _scale(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+def _matvec(m, v):
+    return (m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2], m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+            m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2])
+
+
 def _newton_euler(arm: RigidArm, kin: Kinematics, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
-    """Recursive Newton-Euler in base-frame coordinates, the recursions written as cumulative
-    sums over links. Gravity enters as an upward base acceleration."""
+    """Recursive Newton-Euler in base-frame coordinates: velocities and accelerations outward
+    from the base, forces and moments inward from the tip. Gravity enters as an upward base
+    acceleration. Written on Python floats (3-tuples): on arrays of 3 numbers NumPy's per-call
+    cost is several times the arithmetic."""
     n = arm.n
-    z, o, com = kin.z, kin.o[:n], kin.com
-    zero = np.zeros((1, 3))
-    z_dq = z * dq[:, None]
-    w = np.cumsum(z_dq, axis=0)  # angular velocity of link i
-    w_prev = np.vstack((zero, w[:-1]))
-    dw = np.cumsum(z * ddq[:, None] + cross(w_prev, z_dq), axis=0)
-    lever = o[1:] - o[:-1]  # o_i - o_{i-1}, both points on link i-1
-    step = cross(dw[:-1], lever) + cross(w[:-1], cross(w[:-1], lever))
-    a_o = np.cumsum(np.vstack((-arm.gravity[None, :], step)), axis=0)
-    rc = com - o
-    a_c = a_o + cross(dw, rc) + cross(w, cross(w, rc))
-    force = arm._mass[:, None] * a_c
-    torque = np.einsum("iab,ib->ia", kin.iw, dw) + cross(w, np.einsum("iab,ib->ia", kin.iw, w))
-    # forces and moments (about the base origin) of links i..n-1, then moved to o_i
-    f_out = np.cumsum(force[::-1], axis=0)[::-1]
-    m_out = np.cumsum((torque + cross(com, force))[::-1], axis=0)[::-1] - cross(o, f_out)
-    return np.einsum("ia,ia->i", z, m_out)
+    z, o, com, inertia = kin.z.tolist(), kin.o.tolist(), kin.com.tolist(), kin.iw.tolist()
+    mass, dq, ddq = arm._mass.tolist(), np.asarray(dq, float).tolist(), np.asarray(ddq, float).tolist()
+    w = dw = (0.0, 0.0, 0.0)  # angular velocity and acceleration of link i
+    a_o = _scale(-1.0, arm.gravity.tolist())  # acceleration of o_i
+    force, moment = [], []  # of each link, the moment about its centre of mass
+    for i in range(n):
+        if i:  # o_i is a point of link i-1
+            lever = _sub(o[i], o[i - 1])
+            a_o = _add(a_o, _add(_cross(dw, lever), _cross(w, _cross(w, lever))))
+        z_dq = _scale(dq[i], z[i])
+        dw = _add(dw, _add(_scale(ddq[i], z[i]), _cross(w, z_dq)))
+        w = _add(w, z_dq)
+        rc = _sub(com[i], o[i])
+        a_c = _add(a_o, _add(_cross(dw, rc), _cross(w, _cross(w, rc))))
+        force.append(_scale(mass[i], a_c))
+        moment.append(_add(_matvec(inertia[i], dw), _cross(w, _matvec(inertia[i], w))))
+    tau = [0.0] * n
+    f = m = (0.0, 0.0, 0.0)  # force of links i..n-1 and their moment about o_i
+    for i in reversed(range(n)):
+        if i < n - 1:
+            m = _add(m, _cross(_sub(o[i + 1], o[i]), f))
+        m = _add(m, _add(moment[i], _cross(_sub(com[i], o[i]), force[i])))
+        f = _add(f, force[i])
+        tau[i] = z[i][0] * m[0] + z[i][1] * m[1] + z[i][2] * m[2]
+    return np.array(tau)
 
 
 def inverse_dynamics(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ from .arm import RigidArm
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_IDENTITY = np.eye(4)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -51,7 +52,7 @@ def frames(arm: RigidArm, q: np.ndarray) -> np.ndarray:
     rz[:, 2, 2] = rz[:, 3, 3] = 1.0
     a = rz @ arm._static
     t = np.empty((n + 1, 4, 4))
-    t[0] = np.eye(4) if arm._frame0 is None else arm._frame0
+    t[0] = _IDENTITY if arm._frame0 is None else arm._frame0
     for i in range(n):
         t[i + 1] = t[i] @ a[i]
     return t
@@ -64,7 +65,7 @@ def kinematics(arm: RigidArm, q: np.ndarray) -> Kinematics:
     rot = t[1:, :3, :3]
     z = t[:n, :3, 2]
     o = t[:, :3, 3]
-    com = o[1:] + np.einsum("iab,ib->ia", rot, arm._com)
+    com = o[1:] + (rot @ arm._com[:, :, None])[:, :, 0]
     lower = arm._lower
     mask = lower[:, None, :]
     jv = np.where(mask, cross(z[None, :, :], com[:, None, :] - o[None, :n, :]).transpose(0, 2, 1), 0.0)
