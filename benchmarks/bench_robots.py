@@ -12,9 +12,11 @@ and a 2 s cubic move of 0.3 rad on every joint from a rest pose inside the joint
   2 s at dt = 2.5e-4 s, best of ``--repeat``, wall time of the loop (``meta["wall_time"]``) over
   the steps; with feedback linearization (17) alone and with (17) + the compensator (18)/(35).
   MuJoCo: ``mj_step(m, d, nstep=N)`` (its loop in C) on ``to_mjcf`` of the same arm, a constant
-  torque, best of ``--repeat``. Target: flexjoint <= 0.5 of ``mj_step`` at 7 joints.
+  torque; the three loops timed in turn in each of ``--repeat`` rounds, best of each. Target
+  (issue 24): flexjoint <= 0.25 of ``mj_step`` at 7 joints, from 0.41.
 - batch: ``run_batch`` of ``--runs`` variants (K x U(0.8, 1.2)) of ``panda-elastic`` and of
-  ``paper-sim1``, both over 1 s, warm (compiled before timing); runs/s of each and their ratio.
+  ``paper-sim1``, both over 1 s, warm (compiled before timing), timed in turn in each of
+  ``--repeat`` rounds; best runs/s of each and their ratio. Target (issue 24): >= 0.35, from 0.11.
 - compile: ``panda-elastic`` in a fresh cache folder, in a child process: wall time of the
   first run minus that of the second (the generated module's compile), and the module's size.
 
@@ -33,8 +35,6 @@ from pathlib import Path
 
 import numpy as np
 
-from bench_mujoco_step import _best  # the same best-of-N timer (this folder is on sys.path)
-
 from flexjoint import load_scenario, presets
 from flexjoint.scenario.batch import run_batch
 from flexjoint.control import FeedbackLinearization, FlexibilityCompensator
@@ -49,7 +49,11 @@ from flexjoint.model.urdf import load_urdf
 
 DT = 2.5e-4
 HORIZON = 2.0
-TARGET = 0.5  # flexjoint / mj_step at 7 joints (issue 14)
+#: Issue 24's targets at 7 joints, with the figures measured before it: a single run (the worse
+#: of FL and FL + compensator) per step against ``mj_step``, and the batch's runs/s against
+#: paper-sim1's in the same process. (Issue 14 had asked <= 0.5 per step.)
+TARGET_STEP, BEFORE_STEP = 0.25, 0.41
+TARGET_BATCH, BEFORE_BATCH = 0.35, 0.11
 
 
 def arms() -> dict[str, tuple]:
@@ -65,6 +69,8 @@ def arms() -> dict[str, tuple]:
 
 
 def per_step(rigid, q0: np.ndarray, repeat: int) -> dict[str, float]:
+    """Seconds per RK4 step of each loop and of ``mj_step``, best of ``repeat``; the three are
+    timed in turn within each repeat, so a drift of the machine's speed moves them together."""
     import mujoco
 
     n = rigid.n
@@ -72,49 +78,57 @@ def per_step(rigid, q0: np.ndarray, repeat: int) -> dict[str, float]:
     ref = Cubic(q0=q0, q1=q0 + 0.3, duration=HORIZON)
     x0 = rest_state(arm, q0, preload=True)
     steps = int(round(HORIZON / DT))
-    out = {}
+    loops = {}
     for label, with_comp in (("FL", False), ("FL+comp", True)):
         ctrl = FeedbackLinearization(arm, 200.0, 5.0, mass_and_bias)
         if with_comp:
             ctrl = ctrl + FlexibilityCompensator(arm.drive.r, np.full(n, 10.0), fuzzy=FuzzyBasis(engine="fast"))
         simulate_closed_loop(arm, ctrl, ref, t_final=0.01, solver=RK4(DT), x0=x0)  # compile / load
-        walls = []
-        for _ in range(repeat):
-            res = simulate_closed_loop(arm, ctrl, ref, t_final=HORIZON, solver=RK4(DT), x0=x0)
-            assert res.status == "ok", res.status
-            walls.append(res.meta["wall_time"])
-        out[label] = min(walls) / steps
-        out[f"{label} code"] = res.meta["code"]
+        loops[label] = ctrl
     model = mujoco.MjModel.from_xml_string(to_mjcf(arm, timestep=DT))
     data = mujoco.MjData(model)
 
-    def reset() -> None:
+    def mj_run() -> float:
         mujoco.mj_resetData(model, data)
         data.qpos[:] = np.concatenate((x0[:n], x0[2 * n:3 * n]))
-
-    reset()
-    mujoco.mj_step(model, data, nstep=1000)
-
-    def run() -> None:
-        reset()
+        start = time.perf_counter()
         mujoco.mj_step(model, data, nstep=steps)
+        return time.perf_counter() - start
 
-    out["mj_step"] = _best(run, repeat) / steps
+    mj_run()
+    walls: dict[str, list[float]] = {"FL": [], "FL+comp": [], "mj_step": []}
+    out = {}
+    for _ in range(repeat):
+        for label, ctrl in loops.items():
+            res = simulate_closed_loop(arm, ctrl, ref, t_final=HORIZON, solver=RK4(DT), x0=x0)
+            assert res.status == "ok", res.status
+            walls[label].append(res.meta["wall_time"])
+            out[f"{label} code"] = res.meta["code"]
+        walls["mj_step"].append(mj_run())
+    out.update({label: min(w) / steps for label, w in walls.items()})
     return out
 
 
-def batch_rate(name: str, runs: int, seed: int) -> float:
-    base = load_scenario(name, {"simulation.t_final": 1.0})
-    k = np.asarray(base._built[0].drive.K)
-    rng = np.random.default_rng(seed)
-    scenarios = [load_scenario(name, {"simulation.t_final": 1.0, "drive.K": (k * rng.uniform(0.8, 1.2)).tolist()})
-                 for _ in range(runs)]
-    run_batch(scenarios[:16])  # compile / load
-    start = time.perf_counter()
-    rows = run_batch(scenarios)
-    wall = time.perf_counter() - start
-    assert all(r["status"] == "ok" for r in rows), {r["status"] for r in rows}
-    return runs / wall
+def batch_rates(names: tuple[str, ...], runs: int, seed: int, rounds: int) -> dict[str, float]:
+    """Runs/s of a warm ``run_batch`` of ``runs`` 1-s variants of each scenario, best of
+    ``rounds``, the scenarios timed in turn within each round."""
+    batches = {}
+    for name in names:
+        base = load_scenario(name, {"simulation.t_final": 1.0})
+        k = np.asarray(base._built[0].drive.K)
+        rng = np.random.default_rng(seed)
+        batches[name] = [load_scenario(name, {"simulation.t_final": 1.0, "drive.K": (k * rng.uniform(0.8, 1.2)).tolist()})
+                         for _ in range(runs)]
+        run_batch(batches[name][:16])  # compile / load
+    best = dict.fromkeys(names, 0.0)
+    for _ in range(rounds):
+        for name, scenarios in batches.items():
+            start = time.perf_counter()
+            rows = run_batch(scenarios)
+            wall = time.perf_counter() - start
+            assert all(r["status"] == "ok" for r in rows), {r["status"] for r in rows}
+            best[name] = max(best[name], runs / wall)
+    return best
 
 
 _CHILD = """
@@ -131,7 +145,7 @@ def compile_time() -> tuple[float, int]:
         env = dict(os.environ, FLEXJOINT_CACHE_DIR=cache)
         out = subprocess.run([sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, check=True)
         first, second = (float(v) for v in out.stdout.split())
-        size = sum(p.stat().st_size for p in Path(cache, "specialised").glob("*.py"))
+        size = sum(p.stat().st_size for p in Path(cache, "specialised").glob("*") if p.suffix in (".c", ".py"))
     return first - second, size
 
 
@@ -150,13 +164,16 @@ def main() -> None:
         print(f"{name:22s} {r['mj_step'] * 1e6:10.2f} {r['FL'] * 1e6:8.2f} {ratios[name][0]:6.2f} "
               f"{r['FL+comp'] * 1e6:10.2f} {ratios[name][1]:6.2f}  {r['FL code']}", flush=True)
     worst7 = max(ratios["Panda (7)"])
-    print(f"target at 7 joints: <= {TARGET} of mj_step; measured {worst7:.2f}: {'met' if worst7 <= TARGET else 'NOT met'}")
-    seven, three = batch_rate("panda-elastic", args.runs, args.seed), batch_rate("paper-sim1", args.runs, args.seed)
-    print(f"batch of {args.runs} x 1 s, metrics only: panda-elastic {seven:.1f} runs/s, paper-sim1 {three:.1f} runs/s "
-          f"(7-joint / 3-joint = {seven / three:.2f})")
+    print(f"target at 7 joints: <= {TARGET_STEP} of mj_step ({BEFORE_STEP} before issue 24); measured {worst7:.3f}: "
+          f"{'met' if worst7 <= TARGET_STEP else 'NOT met'}")
+    rates = batch_rates(("panda-elastic", "paper-sim1"), args.runs, args.seed, args.repeat)
+    seven, three = rates["panda-elastic"], rates["paper-sim1"]
+    print(f"batch of {args.runs} x 1 s, metrics only (best of {args.repeat}, alternated): panda-elastic "
+          f"{seven:.1f} runs/s, paper-sim1 {three:.1f} runs/s (7-joint / 3-joint = {seven / three:.3f}; target >= "
+          f"{TARGET_BATCH}, {BEFORE_BATCH} before issue 24: {'met' if seven / three >= TARGET_BATCH else 'NOT met'})")
     seconds, size = compile_time()
     print(f"new 7-joint structure (panda-elastic, fl+compensator): compile {seconds:.1f} s, generated module "
-          f"{size / 1024:.0f} KiB (general code: Newton-Euler kernel calls, no closed form)")
+          f"{size / 1024:.0f} KiB of source (general code: Newton-Euler kernel calls, no closed form)")
 
 
 if __name__ == "__main__":

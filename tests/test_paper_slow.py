@@ -18,7 +18,7 @@ pytestmark = pytest.mark.slow
 
 def test_fast_engine_gives_the_reference_mise_over_the_full_paper_sim1():
     """Over the full 20 s the adaptive fuzzy loop amplifies rounding differences, so the two
-    engines are compared on MISE (within 0.1 %), not on states. The NumPy path takes ~150 s."""
+    engines are compared on MISE (within 0.1 %), not on states. The NumPy path takes 80-120 s."""
     fast = simulate(load_scenario("paper-sim1"))
     ref = simulate(load_scenario("paper-sim1", {"simulation.engine": "reference"}))
     assert fast.meta["loop"] == "compiled" and ref.meta["loop"] == "python"
