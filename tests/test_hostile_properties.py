@@ -5,7 +5,7 @@ lists are nested to the wrong shape; strings are anything."""
 
 import math
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from flexjoint import InputError, load_scenario
@@ -35,6 +35,7 @@ def _check(overrides) -> None:
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.dictionaries(st.sampled_from(KEYS), VALUES, max_size=3))
+@example({"drive": {"\n": None}})  # found by hypothesis: a key holding a line break
 def test_generated_overrides_are_a_scenario_or_an_input_error(overrides):
     _check(overrides)
 

@@ -23,4 +23,10 @@ class InputError(FlexjointError, ValueError):
     def __init__(self, field: str, problem: str):
         self.field = field
         self.problem = problem
-        super().__init__(f"{field}: {problem}" if field else problem)
+        super().__init__(_one_line(f"{field}: {problem}" if field else problem))
+
+
+def _one_line(text: str) -> str:
+    """``text`` with line breaks and other unprintable characters written as escapes: a key or a
+    value the user gave may hold them."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
