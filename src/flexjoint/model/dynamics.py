@@ -82,6 +82,7 @@ def rigid_terms(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) ->
     return _mass_matrix(arm, kin), _coriolis_matrix(arm, kin, np.asarray(dq, dtype=float)), _gravity(arm, kin)
 
 
+# 3-vectors as tuples of floats, for _newton_euler
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
