@@ -1,5 +1,5 @@
 """Compiled (numba) kernels for the inner loop: D(q) and h = C q' + G in one pass, and a
-Cholesky solve.
+square-root-free Cholesky solve.
 
 They compute what :func:`flexjoint.model.dynamics.mass_and_bias`
 computes (the NumPy reference; the tests hold them to it, to rounding), with
@@ -263,23 +263,30 @@ def mass_and_bias(model: RigidArm | FlexibleArm, q: np.ndarray, dq: np.ndarray) 
 @njit(cache=True, error_model="numpy")
 def solve_flat(w, mo, bo, lo, n, x, xo):
     """x[xo:xo + n] = D^-1 b for the symmetric positive-definite D = ``w[mo:mo + n*n]`` and
-    b = ``w[bo:bo + n]`` (Cholesky, no pivoting needed); ``w[lo:lo + n*n]`` is scratch."""
-    for i in range(n):
-        for j in range(i + 1):
+    b = ``w[bo:bo + n]``, by the square-root-free Cholesky factorisation D = L diag(d) L^T (no
+    pivoting needed); ``w[lo:lo + n*n]`` is scratch: L below its diagonal, 1/d on it, L d above.
+    The traced solve, :func:`flexjoint.engine.specialised.context.cholesky_solve`, takes the same steps."""
+    for j in range(n):
+        for i in range(j, n):
             acc = w[mo + n * i + j]
             for k in range(j):
-                acc -= w[lo + n * i + k] * w[lo + n * j + k]
-            w[lo + n * i + j] = math.sqrt(acc) if i == j else acc / w[lo + n * j + j]
+                acc -= w[lo + n * i + k] * w[lo + n * k + j]
+            if i == j:
+                w[lo + n * j + j] = 1.0 / acc
+            else:
+                w[lo + n * j + i] = acc
+        for i in range(j + 1, n):
+            w[lo + n * i + j] = w[lo + n * j + i] * w[lo + n * j + j]
     for i in range(n):
         acc = w[bo + i]
         for k in range(i):
             acc -= w[lo + n * i + k] * x[xo + k]
-        x[xo + i] = acc / w[lo + n * i + i]
+        x[xo + i] = acc
     for i in range(n - 1, -1, -1):
-        acc = x[xo + i]
-        for k in range(i + 1, n):
+        acc = x[xo + i] * w[lo + n * i + i]
+        for k in range(n - 1, i, -1):
             acc -= w[lo + n * k + i] * x[xo + k]
-        x[xo + i] = acc / w[lo + n * i + i]
+        x[xo + i] = acc
 
 
 @njit(cache=True, error_model="numpy")

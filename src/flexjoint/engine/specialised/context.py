@@ -34,28 +34,44 @@ class NotSpecialisable(TraceError):
 
 
 def cholesky_solve(a, b):
-    """x = a^-1 b for a small symmetric positive-definite ``a`` (Cholesky, the order of
-    :func:`flexjoint.model.kernels.solve_flat`), on numbers or traced values; zeros fold away."""
+    """x = a^-1 b for a small symmetric positive-definite ``a``, on numbers or traced values;
+    zeros fold away. The order of :func:`flexjoint.model.kernels.solve_flat`.
+
+    The square-root-free Cholesky factorisation a = L diag(d) L^T (L unit lower triangular),
+    then L y = b, and L^T x = y / d. It takes n divisions and no square root, where the
+    factorisation with a square root takes n roots and n (n + 3) / 2 divisions; the divisions
+    and roots are the longest steps of a dependency chain that ends in the plant's
+    accelerations, so this matters at 7 joints. Each back-substitution sum runs from the last
+    unknown down, the order the unknowns are found in, so every term is added as soon as its
+    unknown is known.
+    """
     n = len(b)
-    low = [[0.0] * n for _ in range(n)]
-    for i in range(n):
-        for j in range(i + 1):
+    low = [[0.0] * n for _ in range(n)]  # L[i][k], k < i
+    scaled = [[0.0] * n for _ in range(n)]  # L[i][k] d[k], k < i
+    inv_d = [0.0] * n
+    for j in range(n):
+        for i in range(j, n):
             acc = a[i, j]
             for k in range(j):
-                acc = acc - low[i][k] * low[j][k]
-            low[i][j] = sqrt(acc) if i == j else acc / low[j][j]
+                acc = acc - low[i][k] * scaled[j][k]
+            if i == j:
+                inv_d[j] = 1.0 / acc
+            else:
+                scaled[i][j] = acc
+        for i in range(j + 1, n):
+            low[i][j] = scaled[i][j] * inv_d[j]
     fwd = [0.0] * n
     for i in range(n):
         acc = b[i]
         for k in range(i):
             acc = acc - low[i][k] * fwd[k]
-        fwd[i] = acc / low[i][i]
+        fwd[i] = acc
     out = [0.0] * n
     for i in range(n - 1, -1, -1):
-        acc = fwd[i]
-        for k in range(i + 1, n):
+        acc = fwd[i] * inv_d[i]
+        for k in range(n - 1, i, -1):
             acc = acc - low[k][i] * out[k]
-        out[i] = acc / low[i][i]
+        out[i] = acc
     arr = np.empty(n, dtype=object)
     arr[:] = out
     return arr.view(type(b)) if isinstance(b, np.ndarray) else arr

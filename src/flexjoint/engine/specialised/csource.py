@@ -22,7 +22,7 @@ import ast
 
 from .. import fused
 from .cprint import CPrinter, PrintError, parse
-from .lanes import LANES, Layout, segments, vector_exp
+from .lanes import LANES, Layout, exp_lines, exp_runs, segments, vector_exp
 
 _SECTIONS = ("state", "ctrl", "given", "out", "plant")  # the recorder's outputs keep libm's, as in .source
 
@@ -154,6 +154,38 @@ def _scalar_printer(noise_cols: int) -> _Printer:
     return _Printer({**plain, "noise": lambda k: f"noise[row * {noise_cols} + {k[1]}]"})
 
 
+def _exp_simd() -> str:
+    """:c:func:`fj_exp_simd`: the lanes' exp (:func:`.lanes.exp_lines`) of ``count`` arguments in
+    one ``omp simd`` loop, the same operations as the exp of every other form (each lane of a
+    vector instruction rounds as its scalar form does)."""
+    pr = _Printer({}, names={"fj_arg": "x[i]"})
+    body = pr.lines(exp_lines("fj_e", "fj_arg"))
+    return "\n".join(["/* exp(x[i]) for i < count, in vector lanes: the exps of a run of independent statements */",
+                      "static inline void fj_exp_simd(int count, const double *restrict x, double *restrict y)", "{",
+                      "#pragma omp simd", "    for (int i = 0; i < count; i++) {", *_indent(body, 2),
+                      "        y[i] = fj_e;", "    }", "}", ""])
+
+
+def _scalar_lines(pr: _Printer, lines: list[str], declared: set[str], tag: str) -> list[str]:
+    """C of one section of the scalar unit: each run of consecutive exps (:func:`.lanes.exp_runs`,
+    the memberships of every joint) as one call of :c:func:`fj_exp_simd`, the rest line by line."""
+    out: list[str] = []
+    for k, (run, chunk) in enumerate(exp_runs(lines)):
+        if not run:
+            out += pr.lines(vector_exp(chunk), declared)
+            continue
+        group = f"fj_exps_{tag}{k}"
+        args = ", ".join(pr.expr(parse(f"_ = {arg}").node.value) for _, arg in chunk)
+        out += [f"double {group}_in[{len(chunk)}] = {{{args}}};", f"double {group}_out[{len(chunk)}];",
+                f"fj_exp_simd({len(chunk)}, {group}_in, {group}_out);"]
+        for i, (name, _) in enumerate(chunk):
+            c_name = pr.names.get(name, name)
+            out.append(f"{c_name} = {group}_out[{i}];" if name in declared or name in pr.names
+                       else f"double {c_name} = {group}_out[{i}];")
+            declared.add(name)
+    return out
+
+
 def _sections(st: dict) -> dict:
     # the lanes' exp in the right-hand side of every form (.source does the same): a run alone
     # equals its batch row
@@ -172,19 +204,18 @@ def scalar(st: dict, description: str) -> str:
     """The C of single runs: the right-hand side, the recorder's outputs and ``fj_loop``."""
     from .ctemplates import SCALAR
 
-    st = _sections(st)
     n = st["n"]
     pr = _scalar_printer(4 * n)
     declared: set[str] = set()
-    body = pr.lines(st["state"], declared)
+    body = _scalar_lines(pr, st["state"], declared, "state")
     u = [f"u{i}" for i in range(n)]
     declared |= set(u)
     rhs = ["static void fj_rhs(double t, const double *s, const double *u_given, int use_given, const double *noise,",
            "                   int64_t row, const double *pf, double *w, double *u_out, double *ds)", "{",
            *_indent(body), f"    double {', '.join(u)};", "    if (use_given) {",
-           *_indent(pr.lines(st["given"], set(declared)), 2), "    } else {",
-           *_indent(pr.lines(st["ctrl"], set(declared)), 2), "    }",
-           *_indent(pr.lines(st["out"] + st["plant"], declared)),
+           *_indent(_scalar_lines(pr, st["given"], set(declared), "given"), 2), "    } else {",
+           *_indent(_scalar_lines(pr, st["ctrl"], set(declared), "ctrl"), 2), "    }",
+           *_indent(_scalar_lines(pr, st["out"] + st["plant"], declared, "plant")),
            "    (void)t; (void)noise; (void)row; (void)w;", "}", "",
            "/* fj_rhs for callers outside (tests, inspection); the loop calls the static one. */",
            "void fj_rhs_call(double t, const double *s, const double *u_given, int64_t use_given, const double *noise,",
@@ -201,7 +232,7 @@ def scalar(st: dict, description: str) -> str:
     spring = ["static void fj_spring_out(const double *s, const double *pf, double *w)", "{",
               *_indent(pr.lines(st["spring_out"])), *[f"    w[{st['w_spring'] + i}] = k0_{i};" for i in range(n)],
               "    (void)pf;", "}", ""]
-    return "\n".join([_head(st, description, pr), *rhs, *ref, *cur, *spring, SCALAR])
+    return "\n".join([_head(st, description, pr), _exp_simd(), *rhs, *ref, *cur, *spring, SCALAR])
 
 
 def _lane_printer(lay: Layout, state: str = "s", inputs: str = "u") -> _Printer:

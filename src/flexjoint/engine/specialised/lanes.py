@@ -73,6 +73,41 @@ def _estrin(out: str, r: str) -> str:
     return terms[0]
 
 
+def exp_lines(out: str, x: str) -> list[str]:
+    """``out = exp(x)`` as the lines of :func:`_exp_lines`, fused where the tracer fuses."""
+    return _exp_lines(out, x, FUSED)
+
+
+def exp_runs(lines: list[str]) -> list[tuple[bool, list]]:
+    """``lines`` cut into chunks: (True, [(name, argument), ...]) for each run of two or more
+    consecutive ``name = math.exp(argument)`` lines none of which reads another's result, and
+    (False, lines) for the rest, in order."""
+    out: list[tuple[bool, list]] = []
+    run: list[tuple[str, str]] = []
+
+    def close():
+        if len(run) >= 2:
+            out.append((True, list(run)))
+        elif run:
+            out.append((False, [f"{run[0][0]} = math.exp({run[0][1]})"]))
+        run.clear()
+
+    for line in lines:
+        m = _EXP.match(line)
+        if m and all(m.group(2) != name for name, _ in run):
+            run.append((m.group(1), m.group(2)))
+            continue
+        close()
+        if m:
+            run.append((m.group(1), m.group(2)))
+        elif out and not out[-1][0]:
+            out[-1][1].append(line)
+        else:
+            out.append((False, [line]))
+    close()
+    return out
+
+
 def vector_exp(lines: list[str]) -> list[str]:
     """``lines`` with every ``name = math.exp(arg)`` replaced by :func:`_exp_lines`, fused where
     the tracer fuses (:data:`flexjoint.util.fma.FUSED`)."""
