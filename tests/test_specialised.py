@@ -296,3 +296,17 @@ def test_lane_exp_is_within_two_ulp_of_libm(fused):
     special = np.array([math.nan, -math.inf, -800.0])
     lane_exp(special, out[:3])
     assert math.isnan(out[0]) and 0.0 <= out[1] < 1e-323 and 0.0 <= out[2] < 1e-323
+
+
+def test_exp_runs_group_only_independent_consecutive_exps():
+    """The scalar C unit's vector exps (fj_exp_simd) take runs of two or more consecutive exps,
+    never one that reads an earlier one's result, and keep every other line where it was."""
+    from flexjoint.engine.specialised.lanes import exp_runs
+
+    lines = ["a = x + 1.0", "e1 = math.exp(a)", "e2 = math.exp(x)", "e3 = math.exp(e1)", "e4 = math.exp(y)",
+             "b = e3 * e4", "e5 = math.exp(b)", "c = e5"]
+    chunks = exp_runs(lines)
+    assert chunks == [(False, ["a = x + 1.0"]), (True, [("e1", "a"), ("e2", "x")]),
+                      (True, [("e3", "e1"), ("e4", "y")]), (False, ["b = e3 * e4", "e5 = math.exp(b)", "c = e5"])]
+    flat = [f"{n} = math.exp({a})" for run, c in chunks if run for n, a in c]
+    assert sorted(flat + [ln for run, c in chunks if not run for ln in c]) == sorted(lines)

@@ -83,28 +83,21 @@ def exp_runs(lines: list[str]) -> list[tuple[bool, list]]:
     consecutive ``name = math.exp(argument)`` lines none of which reads another's result, and
     (False, lines) for the rest, in order."""
     out: list[tuple[bool, list]] = []
-    run: list[tuple[str, str]] = []
-
-    def close():
+    i = 0
+    while i < len(lines):
+        run = []
+        while i + len(run) < len(lines) and (m := _EXP.match(lines[i + len(run)])) \
+                and all(m.group(2) != name for name, _ in run):
+            run.append((m.group(1), m.group(2)))
         if len(run) >= 2:
-            out.append((True, list(run)))
-        elif run:
-            out.append((False, [f"{run[0][0]} = math.exp({run[0][1]})"]))
-        run.clear()
-
-    for line in lines:
-        m = _EXP.match(line)
-        if m and all(m.group(2) != name for name, _ in run):
-            run.append((m.group(1), m.group(2)))
+            out.append((True, run))
+            i += len(run)
             continue
-        close()
-        if m:
-            run.append((m.group(1), m.group(2)))
-        elif out and not out[-1][0]:
-            out[-1][1].append(line)
+        if out and not out[-1][0]:
+            out[-1][1].append(lines[i])
         else:
-            out.append((False, [line]))
-    close()
+            out.append((False, [lines[i]]))
+        i += 1
     return out
 
 
